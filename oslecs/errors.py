@@ -1,0 +1,41 @@
+"""The library's error types: every user mistake surfaces as one of these."""
+
+from __future__ import annotations
+
+import os
+
+
+class OslecsError(Exception):
+    """Base class of every error oslecs raises on purpose."""
+
+
+class FormatError(OslecsError, ValueError):
+    """A file could not be read: it names the file, where in it, and what was wrong.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file that was being read.
+    message : str
+        What was found and what was expected.
+    line : int, optional
+        1-based line number (text formats).
+    where : str, optional
+        A JSON path or accessor description (glTF), a block name, ...
+    """
+
+    def __init__(self, path, message: str, *, line: int | None = None, where: str | None = None):
+        self.path = os.fspath(path) if path is not None else None
+        self.line = line
+        self.where = where
+        self.detail = message
+        location = self.path or "<input>"
+        if line is not None:
+            location += f", line {line}"
+        if where:
+            location += f", {where}"
+        super().__init__(f"{location}: {message}")
+
+
+class ApiError(OslecsError, ValueError):
+    """An argument given to a public function was invalid (wrong shape, unknown name, ...)."""

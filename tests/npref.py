@@ -1,0 +1,102 @@
+"""Slow, obvious numpy reference of the animation pipeline (float64), for tests only.
+
+Kept deliberately simple: a Python loop per joint and channel, no shared code with the kernels
+beyond the asset model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from oslecs.model import CUBICSPLINE, LINEAR, ROTATION, STEP, Model
+from oslecs.transforms import compose_trs, quat_normalize
+
+
+def slerp(a, b, s):
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    d = float(np.dot(a, b))
+    if d < 0:
+        b, d = -b, -d
+    if d > 0.9995:
+        return quat_normalize(a + s * (b - a))
+    theta = np.arccos(min(d, 1.0))
+    return (np.sin((1 - s) * theta) * a + np.sin(s * theta) * b) / np.sin(theta)
+
+
+def sample_track(times, values, interp, channel, t):
+    times = np.asarray(times, float)
+    values = np.asarray(values, float)
+    n = len(times)
+    cubic = interp == CUBICSPLINE
+
+    def key(i):
+        return values[3 * i + 1] if cubic else values[i]
+
+    if t <= times[0] or n == 1:
+        v = key(0)
+    elif t >= times[-1]:
+        v = key(n - 1)
+    else:
+        k = int(np.searchsorted(times, t, side="right") - 1)
+        t0, t1 = times[k], times[k + 1]
+        s = (t - t0) / (t1 - t0)
+        if interp == STEP:
+            v = key(k)
+        elif interp == LINEAR:
+            v = slerp(key(k), key(k + 1), s) if channel == ROTATION else (1 - s) * key(k) + s * key(k + 1)
+        else:
+            dt = t1 - t0
+            b = values[3 * k + 2]
+            a = values[3 * (k + 1)]
+            s2, s3 = s * s, s * s * s
+            v = ((2 * s3 - 3 * s2 + 1) * key(k) + (s3 - 2 * s2 + s) * dt * b
+                 + (-2 * s3 + 3 * s2) * key(k + 1) + (s3 - s2) * dt * a)
+    if channel == ROTATION:
+        v = quat_normalize(v)
+    return v
+
+
+def local_pose(model: Model, clip_name=None, t=0.0):
+    sk = model.skeleton
+    trs = [sk.rest_translation.astype(float).copy(), sk.rest_rotation.astype(float).copy(),
+           sk.rest_scale.astype(float).copy()]
+    if clip_name is not None:
+        clip = model.clips[clip_name]
+        for j in range(sk.num_joints):
+            for c in range(3):
+                tr = clip.track(j, c)
+                if tr is not None:
+                    trs[c][j] = sample_track(tr[0], tr[1], tr[2], c, t)
+    return trs
+
+
+def forward_kinematics(parents, t, q, s):
+    local = compose_trs(t, q, s)
+    world = np.empty_like(local)
+    for j, p in enumerate(parents):
+        world[j] = local[j] if p < 0 else world[p] @ local[j]
+    return world
+
+
+def skin(mesh, world):
+    palette = world[mesh.palette_joints] @ mesh.palette_inverse_bind.astype(float)
+    pos = np.concatenate([mesh.positions.astype(float), np.ones((mesh.num_vertices, 1))], axis=1)
+    out = np.zeros((mesh.num_vertices, 3))
+    nrm = np.zeros((mesh.num_vertices, 3))
+    for k in range(mesh.max_influences):
+        m = palette[mesh.influence_joints[:, k]]
+        w = mesh.influence_weights[:, k].astype(float)[:, None]
+        out += w * np.einsum("vij,vj->vi", m, pos)[:, :3]
+        nrm += w * np.einsum("vij,vj->vi", m[:, :3, :3], mesh.normals.astype(float))
+    length = np.linalg.norm(nrm, axis=1, keepdims=True)
+    nrm = np.where(length > 0, nrm / np.where(length > 0, length, 1), 0)
+    return out, nrm
+
+
+def evaluate_numpy(model: Model, clip_name=None, t=0.0):
+    """``(world (J, 4, 4), vertices (V, 3), normals (V, 3))`` in float64."""
+    t_, q_, s_ = local_pose(model, clip_name, t)
+    world = forward_kinematics(model.skeleton.parents, t_, q_, s_)
+    verts, normals = skin(model.mesh, world)
+    return world, verts, normals
