@@ -1,4 +1,4 @@
-"""Shared test fixtures: where the third-party assets and reference numbers are."""
+"""Where the third-party assets and reference numbers are, for tests that use them."""
 
 from __future__ import annotations
 
