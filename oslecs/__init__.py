@@ -1,12 +1,12 @@
 """oslecs: animate and render crowds of skeleton-animated characters."""
 
-from .errors import ApiError, FormatError, OslecsError
+from .errors import ApiError, FormatError, FormatWarning, OslecsError
 from .formats import load
 from .model import Clip, Material, Model, Primitive, Skeleton, SkinnedMesh, Texture
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "ApiError", "Clip", "FormatError", "Material", "Model", "OslecsError", "Primitive", "Skeleton",
+    "ApiError", "Clip", "FormatError", "FormatWarning", "Material", "Model", "OslecsError", "Primitive", "Skeleton",
     "SkinnedMesh", "Texture", "load",
 ]

@@ -39,3 +39,7 @@ class FormatError(OslecsError, ValueError):
 
 class ApiError(OslecsError, ValueError):
     """An argument given to a public function was invalid (wrong shape, unknown name, ...)."""
+
+
+class FormatWarning(UserWarning):
+    """A file was readable but not quite as its format says (e.g. more frames than declared)."""
