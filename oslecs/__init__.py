@@ -2,11 +2,13 @@
 
 from .errors import ApiError, FormatError, FormatWarning, OslecsError
 from .formats import load
+from .evaluate import Pose, evaluate
 from .model import Clip, Material, Model, Primitive, Skeleton, SkinnedMesh, Texture
+from .world import World
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ApiError", "Clip", "FormatError", "FormatWarning", "Material", "Model", "OslecsError", "Primitive", "Skeleton",
-    "SkinnedMesh", "Texture", "load",
+    "SkinnedMesh", "Texture", "World", "Pose", "evaluate", "load",
 ]

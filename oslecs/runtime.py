@@ -1,0 +1,77 @@
+"""A model compiled for the kernels: every clip in one key bank, the rest pose, the skin palette."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import Model
+
+
+class ModelRuntime:
+    """Flat, contiguous arrays of one model, built once per world and shared by all its rows.
+
+    Attributes
+    ----------
+    clip_names : tuple of str; clip index c is ``clip_names[c]``
+    durations : (C,) float64
+    track_key_start, track_key_count, track_value_start : (C, J, 3) int32, into the bank
+    track_interp : (C, J, 3) int8
+    times : (K,) float32, values : (R, 4) float32 (every clip's keys, concatenated)
+    parents : (J,) int32
+    rest_translation (J, 3), rest_rotation (J, 4), rest_scale (J, 3) : float32
+    palette_joints : (P,) int32, palette_inverse_bind : (P, 3, 4) float32 (the last row is 0 0 0 1)
+    bind_positions, bind_normals : (V, 3) float32
+    influence_joints : (V, K) int32, influence_weights : (V, K) float32
+    """
+
+    def __init__(self, model: Model):
+        sk = model.skeleton
+        mesh = model.mesh
+        self.model = model
+        self.num_joints = sk.num_joints
+        clips = list(model.clips.values())
+        self.clip_names = tuple(model.clips)
+        self.clip_index = {name: c for c, name in enumerate(self.clip_names)}
+        j = sk.num_joints
+        nc = len(clips)
+        self.durations = np.array([c.duration for c in clips], dtype=np.float64)
+        self.track_key_start = np.full((nc, j, 3), -1, np.int32)
+        self.track_key_count = np.zeros((nc, j, 3), np.int32)
+        self.track_value_start = np.full((nc, j, 3), -1, np.int32)
+        self.track_interp = np.zeros((nc, j, 3), np.int8)
+        key_base = row_base = 0
+        for c, clip in enumerate(clips):
+            animated = clip.track_key_start >= 0
+            self.track_key_start[c] = np.where(animated, clip.track_key_start + key_base, -1)
+            self.track_value_start[c] = np.where(animated, clip.track_value_start + row_base, -1)
+            self.track_key_count[c] = clip.track_key_count
+            self.track_interp[c] = clip.track_interp
+            key_base += len(clip.times)
+            row_base += len(clip.values)
+        self.times = np.ascontiguousarray(np.concatenate([c.times for c in clips]) if clips else np.zeros(0),
+                                          dtype=np.float32)
+        self.values = np.ascontiguousarray(np.concatenate([c.values for c in clips]) if clips
+                                           else np.zeros((0, 4)), dtype=np.float32)
+        self.parents = np.ascontiguousarray(sk.parents, dtype=np.int32)
+        self.rest_translation = np.ascontiguousarray(sk.rest_translation)
+        self.rest_rotation = np.ascontiguousarray(sk.rest_rotation)
+        self.rest_scale = np.ascontiguousarray(sk.rest_scale)
+        self.palette_joints = np.ascontiguousarray(mesh.palette_joints, dtype=np.int32)
+        self.palette_inverse_bind = np.ascontiguousarray(mesh.palette_inverse_bind[:, :3, :], dtype=np.float32)
+        self.bind_positions = np.ascontiguousarray(mesh.positions)
+        self.bind_normals = np.ascontiguousarray(mesh.normals)
+        self.influence_joints = np.ascontiguousarray(mesh.influence_joints)
+        self.influence_weights = np.ascontiguousarray(mesh.influence_weights)
+        self.num_vertices = mesh.num_vertices
+        self.num_palette = len(self.palette_joints)
+        self.primitive_ranges = tuple((p.vertex_start, p.vertex_start + p.vertex_count) for p in mesh.primitives)
+
+    def clip_id(self, name) -> int:
+        """Index of a clip by name (None -> -1, the empty layer)."""
+        if name is None:
+            return -1
+        try:
+            return self.clip_index[name]
+        except (KeyError, TypeError):
+            raise KeyError(f"model {self.model.name!r} has no clip {name!r}; its clips: "
+                           f"{', '.join(self.clip_names) or '(none)'}") from None

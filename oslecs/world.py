@@ -1,0 +1,371 @@
+"""The ECS world: one struct-of-arrays table per model, entities as integer ids mapped to rows."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from systems.clock import MODES
+from systems.schedule import FRAME
+
+from .errors import ApiError
+from .model import Model
+from .runtime import ModelRuntime
+
+_MIN_CAPACITY = 16
+
+
+def _column_specs(layers: int, rt: ModelRuntime):
+    """name -> (shape after the instance axis, dtype, initial value). Instance axis first."""
+    j, p, v = rt.num_joints, rt.num_palette, rt.num_vertices
+    return {
+        # clock and layers
+        "layer_clip": ((layers,), np.int32, -1),
+        "layer_time": ((layers,), np.float64, 0.0),
+        "layer_sample_time": ((layers,), np.float64, 0.0),
+        "layer_speed": ((layers,), np.float32, 1.0),
+        "layer_mode": ((layers,), np.int8, 0),
+        "layer_weight": ((layers,), np.float32, 1.0),
+        # sampled layers
+        "layer_translation": ((layers, j, 3), np.float32, 0.0),
+        "layer_rotation": ((layers, j, 4), np.float32, 0.0),
+        "layer_scale": ((layers, j, 3), np.float32, 1.0),
+        # blended local pose, placement, model-space matrices
+        "local_translation": ((j, 3), np.float32, 0.0),
+        "local_rotation": ((j, 4), np.float32, 0.0),
+        "local_scale": ((j, 3), np.float32, 1.0),
+        "placement": ((4, 4), np.float32, None),
+        "model_matrices": ((j, 4, 4), np.float32, 0.0),
+        # skinning
+        "skin_matrices": ((p, 3, 4), np.float32, 0.0),
+        "vertices": ((v, 3), np.float32, 0.0),
+        "normals": ((v, 3), np.float32, 0.0),
+    }
+
+
+class Table:
+    """The rows of one model: ``columns[name][:count]`` are the live instances.
+
+    Attributes
+    ----------
+    model : Model
+    runtime : ModelRuntime
+    count : int
+        Number of live rows.
+    layers : int
+        Animation layers per row (grows on demand).
+    columns : dict of str to ndarray
+        Each column has the instance axis first and ``capacity`` rows.
+    entity : (capacity,) int64
+        Entity id of each row.
+    """
+
+    def __init__(self, model: Model, layers: int):
+        self.model = model
+        self.runtime = ModelRuntime(model)
+        self.count = 0
+        self.layers = layers
+        self.capacity = 0
+        self.columns = {}
+        self.entity = np.zeros(0, np.int64)
+        self._reserve(_MIN_CAPACITY)
+
+    def _allocate(self, capacity: int, layers: int) -> dict:
+        cols = {}
+        for name, (shape, dtype, fill) in _column_specs(layers, self.runtime).items():
+            arr = np.zeros((capacity,) + shape, dtype=dtype)
+            if fill is None:
+                arr[:] = np.eye(4, dtype=dtype)
+            elif fill != 0:
+                arr[:] = fill
+            cols[name] = arr
+        return cols
+
+    def _reserve(self, capacity: int, layers: int | None = None) -> None:
+        layers = self.layers if layers is None else layers
+        if capacity <= self.capacity and layers == self.layers:
+            return
+        capacity = max(capacity, self.capacity)
+        new = self._allocate(capacity, layers)
+        n = self.count
+        for name, arr in self.columns.items():
+            if arr.ndim >= 2 and name.startswith("layer_") and layers != self.layers:
+                new[name][:n, : self.layers] = arr[:n]
+            else:
+                new[name][:n] = arr[:n]
+        entity = np.zeros(capacity, np.int64)
+        entity[:n] = self.entity[:n]
+        self.columns, self.entity, self.capacity, self.layers = new, entity, capacity, layers
+
+    def view(self, start: int, stop: int) -> "TableView":
+        """Rows ``start:stop`` as a table the stages can run on."""
+        return TableView(self.runtime, {k: v[start:stop] for k, v in self.columns.items()}, stop - start)
+
+
+class TableView:
+    """A slice of a table's rows, with the same interface the stages read."""
+
+    def __init__(self, runtime, columns, count):
+        self.runtime, self.columns, self.count = runtime, columns, count
+
+
+def _per_instance(value, count: int, name: str, dtype) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(count, float(arr))
+    if arr.shape != (count,):
+        raise ApiError(f"{name}: expected a number or an array of {count} values, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ApiError(f"{name}: values must be finite numbers")
+    return arr.astype(dtype)
+
+
+class World:
+    """Characters of any number of models, animated together by the frame's systems.
+
+    >>> world = World()
+    >>> ids = world.spawn(model, count=1000, clip="Walk", time=np.random.rand(1000))  # doctest: +SKIP
+    >>> world.step(1 / 30)                                                         # doctest: +SKIP
+    >>> world.vertices(model).shape                                                # doctest: +SKIP
+    (1000, 1728, 3)
+
+    Spawning and despawning happen between frames (``step`` is never interrupted); newly spawned
+    rows are posed at their spawn time immediately, so every read is consistent.
+    """
+
+    def __init__(self, layers: int = 2):
+        if int(layers) < 1:
+            raise ApiError(f"layers: expected at least 1, got {layers}")
+        self._layers = int(layers)
+        self._tables: dict[int, Table] = {}
+        self._entity_table = np.zeros(0, np.int64)  # table slot of each entity id, -1 when dead
+        self._entity_row = np.zeros(0, np.int64)
+        self._table_list: list[Table] = []
+        self._next_id = 0
+
+    # -- tables ------------------------------------------------------------------------------
+    @property
+    def models(self) -> list:
+        return [t.model for t in self._table_list]
+
+    def table(self, model: Model) -> Table:
+        """The table of ``model`` (created empty on first use)."""
+        if not isinstance(model, Model):
+            raise ApiError(f"expected an oslecs.Model, got {type(model).__name__}")
+        t = self._tables.get(id(model))
+        if t is None:
+            t = Table(model, self._layers)
+            self._tables[id(model)] = t
+            self._table_list.append(t)
+        return t
+
+    def count(self, model: Model | None = None) -> int:
+        """Live characters of ``model`` (of every model when None)."""
+        if model is None:
+            return sum(t.count for t in self._table_list)
+        t = self._tables.get(id(model))
+        return 0 if t is None else t.count
+
+    def ids(self, model: Model) -> np.ndarray:
+        """Entity ids of ``model``'s characters, in row order (the order of every per-model array)."""
+        t = self.table(model)
+        return t.entity[: t.count].copy()
+
+    # -- structural changes ------------------------------------------------------------------
+    def spawn(self, model: Model, count: int = 1, *, clip=None, time=0.0, speed=1.0, mode="loop",
+              weight=1.0, placement=None) -> np.ndarray:
+        """Add ``count`` characters of ``model``; returns their entity ids ``(count,) int64``.
+
+        Parameters
+        ----------
+        clip : str or None
+            Clip of layer 0 (None: no clip, the rest pose).
+        time, speed, weight : float or (count,) array
+            Layer 0's clock time (seconds on the clip's timeline), playback rate (negative plays
+            backwards) and blend weight.
+        mode : "loop", "once" or "pingpong"
+        placement : (4, 4) or (count, 4, 4) array, optional
+            Model-to-world transform of each character (identity by default).
+        """
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
+            raise ApiError(f"count: expected a non-negative integer, got {count!r}")
+        count = int(count)
+        table = self.table(model)
+        clip_id = self._clip_id(table, clip)
+        mode_id = self._mode_id(mode)
+        times = _per_instance(time, count, "time", np.float64)
+        speeds = _per_instance(speed, count, "speed", np.float32)
+        weights = _per_instance(weight, count, "weight", np.float32)
+        if np.any(weights < 0):
+            raise ApiError("weight: blend weights must not be negative")
+        places = self._placements(placement, count)
+        ids = np.arange(self._next_id, self._next_id + count, dtype=np.int64)
+        if count == 0:
+            return ids
+        self._next_id += count
+        start = table.count
+        stop = start + count
+        if stop > table.capacity:
+            table._reserve(max(stop, 2 * table.capacity))
+        c = table.columns
+        fresh = table._allocate(count, table.layers)
+        for name, arr in fresh.items():
+            c[name][start:stop] = arr
+        c["layer_clip"][start:stop, 0] = clip_id
+        c["layer_time"][start:stop, 0] = times
+        c["layer_speed"][start:stop, 0] = speeds
+        c["layer_weight"][start:stop, 0] = weights
+        c["layer_mode"][start:stop, 0] = mode_id
+        c["placement"][start:stop] = places
+        table.entity[start:stop] = ids
+        table.count = stop
+        self._grow_entities(self._next_id)
+        self._entity_table[ids] = self._table_list.index(table)
+        self._entity_row[ids] = np.arange(start, stop)
+        self._run_frame(table.view(start, stop), 0.0)
+        return ids
+
+    def despawn(self, ids) -> None:
+        """Remove characters; rows are compacted (the last rows move into the holes)."""
+        ids = self._check_ids(ids)
+        slots = self._entity_table[ids]
+        for slot in np.unique(slots):
+            table = self._table_list[slot]
+            rows = np.sort(self._entity_row[ids[slots == slot]])
+            keep = np.ones(table.count, bool)
+            keep[rows] = False
+            new_count = table.count - len(rows)
+            holes = rows[rows < new_count]
+            movers = np.flatnonzero(keep[new_count:]) + new_count
+            for arr in table.columns.values():
+                arr[holes] = arr[movers]
+            table.entity[holes] = table.entity[movers]
+            self._entity_row[table.entity[holes]] = holes
+            table.count = new_count
+        self._entity_table[ids] = -1
+
+    def set_layer(self, ids, layer: int, *, clip=..., time=None, speed=None, weight=None, mode=None) -> None:
+        """Set fields of animation layer ``layer`` of the characters ``ids`` (all of one model).
+
+        Fields left out keep their values; ``clip=None`` empties the layer. Layers beyond the
+        current count are added (empty) on demand. Takes effect at the next :meth:`step`.
+        """
+        ids = self._check_ids(ids)
+        if isinstance(layer, bool) or not isinstance(layer, (int, np.integer)) or layer < 0:
+            raise ApiError(f"layer: expected a non-negative integer, got {layer!r}")
+        slots = np.unique(self._entity_table[ids])
+        if len(slots) > 1:
+            raise ApiError("set_layer: ids must all belong to one model")
+        if len(ids) == 0:
+            return
+        table = self._table_list[int(slots[0])]
+        if layer >= table.layers:
+            table._reserve(table.capacity, layer + 1)
+        rows = self._entity_row[ids]
+        c = table.columns
+        n = len(ids)
+        if clip is not ...:
+            c["layer_clip"][rows, layer] = self._clip_id(table, clip)
+        if time is not None:
+            c["layer_time"][rows, layer] = _per_instance(time, n, "time", np.float64)
+        if speed is not None:
+            c["layer_speed"][rows, layer] = _per_instance(speed, n, "speed", np.float32)
+        if weight is not None:
+            w = _per_instance(weight, n, "weight", np.float32)
+            if np.any(w < 0):
+                raise ApiError("weight: blend weights must not be negative")
+            c["layer_weight"][rows, layer] = w
+        if mode is not None:
+            c["layer_mode"][rows, layer] = self._mode_id(mode)
+
+    # -- the frame ---------------------------------------------------------------------------
+    def step(self, dt: float) -> None:
+        """Run one frame of the whole schedule (:data:`systems.schedule.FRAME`) for every character."""
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise ApiError(f"dt: expected a number of seconds, got {dt!r}") from None
+        if not np.isfinite(dt):
+            raise ApiError(f"dt: expected a finite number of seconds, got {dt}")
+        for table in self._table_list:
+            if table.count:
+                self._run_frame(table, dt)
+
+    @staticmethod
+    def _run_frame(table, dt: float) -> None:
+        for _, stage in FRAME:
+            stage(table, dt)
+
+    # -- reads -------------------------------------------------------------------------------
+    def _column(self, model, name):
+        t = self.table(model)
+        out = t.columns[name][: t.count].view()
+        out.setflags(write=False)
+        return out
+
+    def joint_world_matrices(self, model: Model) -> np.ndarray:
+        """``(N, J, 4, 4) float32`` world matrices of every joint of ``model``'s characters."""
+        return self._column(model, "model_matrices")
+
+    def vertices(self, model: Model) -> np.ndarray:
+        """``(N, V, 3) float32`` posed vertices, every primitive concatenated (mesh order)."""
+        return self._column(model, "vertices")
+
+    def normals(self, model: Model) -> np.ndarray:
+        """``(N, V, 3) float32`` posed unit normals."""
+        return self._column(model, "normals")
+
+    # -- helpers -----------------------------------------------------------------------------
+    @staticmethod
+    def _clip_id(table: Table, clip) -> int:
+        if clip is not None and not isinstance(clip, str):
+            raise ApiError(f"clip: expected a clip name or None, got {clip!r}")
+        try:
+            return table.runtime.clip_id(clip)
+        except KeyError as e:
+            raise ApiError(e.args[0]) from None
+
+    @staticmethod
+    def _mode_id(mode) -> int:
+        try:
+            return MODES[mode]
+        except (KeyError, TypeError):
+            raise ApiError(f"mode: expected one of {', '.join(MODES)}, got {mode!r}") from None
+
+    @staticmethod
+    def _placements(placement, count):
+        if placement is None:
+            return np.broadcast_to(np.eye(4, dtype=np.float32), (count, 4, 4))
+        p = np.asarray(placement, dtype=np.float64)
+        if p.shape == (4, 4):
+            p = np.broadcast_to(p, (count, 4, 4))
+        if p.shape != (count, 4, 4) or not np.all(np.isfinite(p)):
+            raise ApiError(f"placement: expected a finite (4, 4) or ({count}, 4, 4) array, got shape {p.shape}")
+        return p.astype(np.float32)
+
+    def _grow_entities(self, size: int) -> None:
+        if size <= len(self._entity_table):
+            return
+        new = max(size, 2 * len(self._entity_table), _MIN_CAPACITY)
+        for name in ("_entity_table", "_entity_row"):
+            old = getattr(self, name)
+            arr = np.full(new, -1, np.int64)
+            arr[: len(old)] = old
+            setattr(self, name, arr)
+
+    def _check_ids(self, ids) -> np.ndarray:
+        ids = np.asarray(ids)
+        if ids.ndim == 0:
+            ids = ids.reshape(1)
+        if ids.size == 0:
+            return ids.astype(np.int64)
+        if ids.dtype.kind not in "iu":
+            raise ApiError(f"ids: expected integer entity ids, got dtype {ids.dtype}")
+        ids = ids.astype(np.int64)
+        bad = (ids < 0) | (ids >= self._next_id)
+        if not bad.any():
+            bad = self._entity_table[ids] < 0
+        if bad.any():
+            raise ApiError(f"ids: entity {int(ids[bad][0])} does not exist (never spawned or despawned)")
+        if len(np.unique(ids)) != len(ids):
+            raise ApiError("ids: an entity is listed twice")
+        return ids

@@ -1,0 +1,61 @@
+"""Stage 4: forward kinematics, local joint poses to world matrices, one forward pass per character."""
+
+from __future__ import annotations
+
+from numba import njit, prange
+
+from ._quat import JIT
+
+
+def local_to_model(table, dt: float = 0.0) -> None:
+    """Write ``model_matrices (n, J, 4, 4) float32`` from the local pose and ``placement (n, 4, 4)``.
+
+    ``M[j] = M[parent[j]] @ T(t_j) @ R(q_j) @ S(s_j)``; roots use the character's placement as
+    parent. Joints are in depth-first order (``parent[j] < j``), so one forward loop suffices.
+    """
+    n = table.count
+    c = table.columns
+    _fk(table.runtime.parents, c["local_translation"][:n], c["local_rotation"][:n], c["local_scale"][:n],
+        c["placement"][:n], 0, c["model_matrices"][:n])
+
+
+@njit(inline="always", **JIT)
+def local_matrix(t, q, s):
+    """The 3x4 part of ``T @ R @ S`` as a 12-tuple, row-major (no allocation)."""
+    x, y, z, w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    s0, s1, s2 = float(s[0]), float(s[1]), float(s[2])
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return ((1.0 - 2.0 * (yy + zz)) * s0, 2.0 * (xy - wz) * s1, 2.0 * (xz + wy) * s2, float(t[0]),
+            2.0 * (xy + wz) * s0, (1.0 - 2.0 * (xx + zz)) * s1, 2.0 * (yz - wx) * s2, float(t[1]),
+            2.0 * (xz - wy) * s0, 2.0 * (yz + wx) * s1, (1.0 - 2.0 * (xx + yy)) * s2, float(t[2]))
+
+
+@njit(inline="always", **JIT)
+def store_product(parent, m, out):
+    """``out = parent @ [m; 0 0 0 1]`` for an affine 4x4 ``parent`` and a 12-tuple ``m``."""
+    for r in range(3):
+        p0, p1, p2, p3 = parent[r, 0], parent[r, 1], parent[r, 2], parent[r, 3]
+        out[r, 0] = p0 * m[0] + p1 * m[4] + p2 * m[8]
+        out[r, 1] = p0 * m[1] + p1 * m[5] + p2 * m[9]
+        out[r, 2] = p0 * m[2] + p1 * m[6] + p2 * m[10]
+        out[r, 3] = p0 * m[3] + p1 * m[7] + p2 * m[11] + p3
+    out[3, 0] = 0.0
+    out[3, 1] = 0.0
+    out[3, 2] = 0.0
+    out[3, 3] = 1.0
+
+
+@njit(parallel=True, **JIT)
+def _fk(parents, lt, lr, ls, placement, first, out):
+    n = lt.shape[0]
+    joints = parents.shape[0]
+    for i in prange(n):
+        for j in range(first, joints):
+            m = local_matrix(lt[i, j], lr[i, j], ls[i, j])
+            p = parents[j]
+            if p < 0:
+                store_product(placement[i], m, out[i, j])
+            else:
+                store_product(out[i, p], m, out[i, j])

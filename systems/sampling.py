@@ -1,0 +1,124 @@
+"""Stage 2: sample every layer's clip at its sample time into per-layer local poses."""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit, prange
+
+from ._quat import JIT, slerp_into
+
+_STEP, _LINEAR, _CUBIC = 0, 1, 2
+
+
+def sample_clips(table, dt: float = 0.0) -> None:
+    """Write ``layer_translation (n, L, J, 3)``, ``layer_rotation (n, L, J, 4)``, ``layer_scale``.
+
+    For each layer with a clip, each joint channel the clip animates is interpolated at
+    ``layer_sample_time`` (before the first key: the first value; after the last: the last
+    value); channels the clip does not animate get the skeleton's rest value. LINEAR rotations
+    use slerp along the shorter arc, CUBICSPLINE uses glTF's Hermite form (rotations
+    renormalised), STEP holds the earlier key. Layers without a clip are left untouched.
+    """
+    n = table.count
+    c = table.columns
+    rt = table.runtime
+    _sample(c["layer_clip"][:n], c["layer_sample_time"][:n], rt.track_key_start, rt.track_key_count,
+            rt.track_value_start, rt.track_interp, rt.times, rt.values, rt.rest_translation, rt.rest_rotation,
+            rt.rest_scale, c["layer_translation"][:n], c["layer_rotation"][:n], c["layer_scale"][:n])
+
+
+@njit(inline="always", **JIT)
+def _segment(times, k0, count, t):
+    """``(k, s)``: the key before ``t`` and the fraction towards the next one (0 at the ends)."""
+    if count == 1 or t <= times[k0]:
+        return 0, 0.0
+    last = count - 1
+    if t >= times[k0 + last]:
+        return last, 0.0
+    lo, hi = 0, last
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if times[k0 + mid] <= t:
+            lo = mid
+        else:
+            hi = mid
+    t0 = times[k0 + lo]
+    return lo, (t - t0) / (times[k0 + lo + 1] - t0)
+
+
+@njit(inline="always", **JIT)
+def _sample_vector(out, width, times, values, k0, count, v0, interp, t, is_rotation):
+    k, s = _segment(times, k0, count, t)
+    if interp == _CUBIC:
+        a = v0 + 3 * k + 1
+        if s == 0.0:
+            for d in range(width):
+                out[d] = values[a, d]
+        else:
+            dt = times[k0 + k + 1] - times[k0 + k]
+            b = v0 + 3 * (k + 1) + 1
+            s2 = s * s
+            s3 = s2 * s
+            h00 = 2 * s3 - 3 * s2 + 1
+            h10 = (s3 - 2 * s2 + s) * dt
+            h01 = -2 * s3 + 3 * s2
+            h11 = (s3 - s2) * dt
+            for d in range(width):
+                out[d] = (h00 * values[a, d] + h10 * values[a + 1, d] + h01 * values[b, d]
+                          + h11 * values[b - 1, d])
+        if is_rotation:
+            norm = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3])
+            if norm > 0.0:
+                for d in range(4):
+                    out[d] = out[d] / norm
+            else:
+                out[0] = 0.0
+                out[1] = 0.0
+                out[2] = 0.0
+                out[3] = 1.0
+        return
+    a = v0 + k
+    if s == 0.0 or interp == _STEP:
+        for d in range(width):
+            out[d] = values[a, d]
+    elif is_rotation:
+        slerp_into(out, values[a], values[a + 1], s)
+    else:
+        for d in range(width):
+            out[d] = values[a, d] + s * (values[a + 1, d] - values[a, d])
+
+
+@njit(parallel=True, **JIT)
+def _sample(clip, sample_time, key_start, key_count, value_start, interp, times, values,
+            rest_t, rest_r, rest_s, out_t, out_r, out_s):
+    n, layers = clip.shape
+    joints = rest_t.shape[0]
+    for i in prange(n):
+        for layer in range(layers):
+            c = clip[i, layer]
+            if c < 0:
+                continue
+            t = sample_time[i, layer]
+            for j in range(joints):
+                k0 = key_start[c, j, 0]
+                if k0 < 0:
+                    for d in range(3):
+                        out_t[i, layer, j, d] = rest_t[j, d]
+                else:
+                    _sample_vector(out_t[i, layer, j], 3, times, values, k0, key_count[c, j, 0],
+                                   value_start[c, j, 0], interp[c, j, 0], t, False)
+                k0 = key_start[c, j, 1]
+                if k0 < 0:
+                    for d in range(4):
+                        out_r[i, layer, j, d] = rest_r[j, d]
+                else:
+                    _sample_vector(out_r[i, layer, j], 4, times, values, k0, key_count[c, j, 1],
+                                   value_start[c, j, 1], interp[c, j, 1], t, True)
+                k0 = key_start[c, j, 2]
+                if k0 < 0:
+                    for d in range(3):
+                        out_s[i, layer, j, d] = rest_s[j, d]
+                else:
+                    _sample_vector(out_s[i, layer, j], 3, times, values, k0, key_count[c, j, 2],
+                                   value_start[c, j, 2], interp[c, j, 2], t, False)

@@ -1,0 +1,18 @@
+"""The frame's stages, in order: the one place that says what runs when."""
+
+from __future__ import annotations
+
+from .blending import blend_layers
+from .clock import advance_clocks
+from .local_to_model import local_to_model
+from .sampling import sample_clips
+from .skinning import skin_meshes
+
+#: ``(name, stage)`` pairs; each stage is ``stage(table, dt)`` over one model's table.
+FRAME = (
+    ("advance_clocks", advance_clocks),
+    ("sample_clips", sample_clips),
+    ("blend_layers", blend_layers),
+    ("local_to_model", local_to_model),
+    ("skin_meshes", skin_meshes),
+)
