@@ -1,0 +1,77 @@
+"""Random synthetic models for kernel tests (no files needed)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from oslecs.model import ROTATION, SCALE, TRANSLATION, Clip, Model, Primitive, Skeleton, SkinnedMesh
+from oslecs.transforms import quat_normalize
+
+
+def random_quats(rng, n):
+    return quat_normalize(rng.normal(size=(n, 4)))
+
+
+def random_skeleton(rng, joints: int) -> Skeleton:
+    parents = [-1] + [int(rng.integers(0, j)) for j in range(1, joints)]
+    return Skeleton(
+        names=[f"j{j}" for j in range(joints)],
+        parents=parents[:joints],
+        rest_translation=rng.normal(size=(joints, 3)),
+        rest_rotation=random_quats(rng, joints),
+        rest_scale=rng.uniform(0.8, 1.25, size=(joints, 3)),
+    )
+
+
+def random_clip(rng, name, joints, *, keys=(0, 1, 2, 5, 9), interps=("STEP", "LINEAR", "CUBICSPLINE"),
+                duration=None, scale=True) -> Clip:
+    tracks = {}
+    for j in range(joints):
+        for channel in (TRANSLATION, ROTATION, SCALE):
+            if channel == SCALE and not scale:
+                continue
+            k = int(rng.choice(keys))
+            if k == 0:
+                continue
+            how = str(rng.choice(interps))
+            times = np.sort(rng.uniform(0.0, 2.0, k))
+            times = times + np.arange(k) * 1e-3  # strictly increasing
+            width = 4 if channel == ROTATION else 3
+            rows = 3 * k if how == "CUBICSPLINE" else k
+            if channel == ROTATION:
+                values = random_quats(rng, rows)
+            elif channel == SCALE:
+                values = rng.uniform(0.7, 1.3, size=(rows, width))
+            else:
+                values = rng.normal(size=(rows, width))
+            tracks[(j, channel)] = (times, values, how)
+    return Clip.from_tracks(name, joints, tracks, duration=duration)
+
+
+def random_mesh(rng, skeleton: Skeleton, vertices: int, influences: int) -> SkinnedMesh:
+    j = skeleton.num_joints
+    ij = rng.integers(0, j, size=(vertices, influences))
+    iw = rng.uniform(0.0, 1.0, size=(vertices, influences))
+    if influences > 1:
+        iw[rng.uniform(size=(vertices, influences)) < 0.2] = 0.0
+    iw[:, 0] += 1e-3
+    normals = rng.normal(size=(vertices, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    tri = rng.integers(0, vertices, size=(max(vertices // 3, 1), 3)) if vertices else np.zeros((0, 3))
+    half = vertices // 2
+    prims = (Primitive("a", 0, half, tri[tri.max(axis=1) < half] if vertices else tri),
+             Primitive("b", half, vertices - half, np.zeros((0, 3))))
+    return SkinnedMesh(positions=rng.normal(size=(vertices, 3)), normals=normals, influence_joints=ij,
+                       influence_weights=iw, palette_joints=np.arange(j),
+                       palette_inverse_bind=np.linalg.inv(skeleton.rest_world), primitives=prims)
+
+
+def random_model(seed=0, joints=7, vertices=40, influences=4, clips=2, **clip_options) -> Model:
+    rng = np.random.default_rng(seed)
+    sk = random_skeleton(rng, joints)
+    return Model(
+        name=f"synthetic{seed}",
+        skeleton=sk,
+        mesh=random_mesh(rng, sk, vertices, influences),
+        clips={f"c{c}": random_clip(rng, f"c{c}", joints, **clip_options) for c in range(clips)},
+    )
