@@ -45,8 +45,12 @@ def test_clock_follows_formula_over_many_frames(mode, speed):
         if mode == "once":
             unclamped = np.clip(unclamped, 0.0, dur)
         got = table.columns["layer_sample_time"][: table.count, 0]
-        want = [reference_sample_time(u, mode, dur) for u in unclamped]
-        np.testing.assert_allclose(got, want, atol=1e-6)
+        want = np.array([reference_sample_time(u, mode, dur) for u in unclamped])
+        err = np.abs(got - want)
+        if mode == "loop":  # 0 and the duration are the same point of a loop
+            err = np.minimum(err, dur - err)
+            assert np.all((got >= 0) & (got < dur))
+        assert err.max() < 1e-6
 
 
 def test_clip_shorter_than_a_frame_and_zero_duration():
