@@ -1,0 +1,81 @@
+"""oslecs.World: spawning, despawning, id-to-row mapping, layers and argument checks."""
+
+import numpy as np
+import pytest
+
+from oslecs import ApiError, World, evaluate
+from tests.synth import random_model
+
+
+def test_spawn_returns_fresh_ids_and_rows_follow_entities_through_despawn():
+    model = random_model(0, clips=1)
+    world = World()
+    times = np.linspace(0, 1.5, 10)
+    ids = world.spawn(model, 10, clip="c0", time=times, speed=0.0)
+    world.step(0.0)
+    before = {int(e): world.vertices(model)[r].copy() for r, e in enumerate(world.ids(model))}
+    world.despawn(ids[[0, 3, 9, 4]])
+    assert world.count(model) == 6
+    assert sorted(world.ids(model)) == sorted(set(ids.tolist()) - {ids[0], ids[3], ids[9], ids[4]})
+    world.step(0.0)
+    for r, e in enumerate(world.ids(model)):
+        np.testing.assert_array_equal(world.vertices(model)[r], before[int(e)])
+    more = world.spawn(model, 3, clip="c0")
+    assert set(more.tolist()).isdisjoint(ids.tolist())
+    with pytest.raises(ApiError, match="does not exist"):
+        world.despawn(ids[[0]])
+
+
+def test_spawn_poses_immediately_and_matches_evaluate():
+    model = random_model(1, clips=2)
+    world = World()
+    world.spawn(model, 3, clip="c1", time=[0.0, 0.4, 1.1], speed=0.0, mode="once")
+    for row, t in enumerate([0.0, 0.4, 1.1]):
+        pose = evaluate(model, "c1", t)
+        np.testing.assert_array_equal(world.joint_world_matrices(model)[row], pose.joint_world_matrices)
+        np.testing.assert_array_equal(world.vertices(model)[row], np.concatenate(pose.vertices))
+
+
+def test_many_spawns_grow_tables_and_mixed_models():
+    a, b = random_model(2), random_model(3, joints=4)
+    world = World()
+    for _ in range(5):
+        world.spawn(a, 37, clip="c0", time=np.random.default_rng(0).uniform(0, 2, 37))
+        world.spawn(b, 11, clip="c1")
+    world.step(1 / 30)
+    assert world.joint_world_matrices(a).shape == (185, 7, 4, 4)
+    assert world.vertices(b).shape == (55, 40, 3)
+    assert world.count() == 240
+    assert not world.vertices(a).flags.writeable
+
+
+def test_set_layer_adds_layers_and_checks_arguments():
+    model = random_model(4)
+    world = World(layers=1)
+    ids = world.spawn(model, 4, clip="c0")
+    world.set_layer(ids, 2, clip="c1", weight=0.5, time=[0, 1, 2, 3])
+    assert world.table(model).layers == 3
+    world.step(0.1)
+    with pytest.raises(ApiError, match="no clip 'nope'"):
+        world.set_layer(ids, 0, clip="nope")
+    with pytest.raises(ApiError, match="weight"):
+        world.set_layer(ids, 0, weight=-1.0)
+    with pytest.raises(ApiError, match="time"):
+        world.spawn(model, 2, time=[1, 2, 3])
+    with pytest.raises(ApiError, match="mode"):
+        world.spawn(model, 1, mode="bounce")
+    with pytest.raises(ApiError, match="count"):
+        world.spawn(model, -1)
+    with pytest.raises(ApiError, match="Model"):
+        world.spawn("not a model")
+
+
+def test_evaluate_rest_pose_and_clamping():
+    model = random_model(5)
+    rest = evaluate(model)
+    np.testing.assert_allclose(rest.joint_world_matrices, model.skeleton.rest_world, atol=1e-5)
+    dur = model.clips["c0"].duration
+    late = evaluate(model, "c0", dur + 5)
+    end = evaluate(model, "c0", dur)
+    np.testing.assert_array_equal(late.joint_world_matrices, end.joint_world_matrices)
+    assert [len(v) for v in rest.vertices] == [p.vertex_count for p in model.mesh.primitives]
