@@ -366,6 +366,8 @@ class SkinnedMesh:
         iw = np.asarray(self.influence_weights, dtype=np.float64)
         if ij.ndim != 2 or ij.shape[0] != v or iw.shape != ij.shape:
             raise ValueError(f"mesh: influences must be (V, K) arrays for {v} vertices, got {ij.shape} and {iw.shape}")
+        if v and ij.shape[1] == 0:
+            raise ValueError(f"mesh: {v} vertices but no influences; rigid parts need one influence of weight 1")
         p = np.asarray(self.palette_joints).reshape(-1).shape[0]
         if ij.size and (ij.min() < 0 or ij.max() >= p):
             raise ValueError(f"mesh: influence index {int(ij.max())} is outside the palette of {p} entries")

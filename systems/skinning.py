@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import math
-
+import numpy as np
 from numba import njit, prange
 
 from ._quat import JIT
@@ -41,16 +40,22 @@ def _palette(model, palette_joints, inverse_bind, out):
 
 @njit(parallel=True, **JIT)
 def _skin(skin, positions, normals, joints, weights, out_pos, out_nrm):
+    # float32 throughout and no branch on zero weights: padded influences cost a multiply-add.
     n = skin.shape[0]
     nv, nk = joints.shape
+    zero = np.float32(0.0)
     for i in prange(n):
         pal = skin[i]
+        op = out_pos[i]
+        on = out_nrm[i]
         for v in range(nv):
-            m00 = m01 = m02 = m03 = m10 = m11 = m12 = m13 = m20 = m21 = m22 = m23 = 0.0
-            for k in range(nk):
+            w = weights[v, 0]
+            b = pal[joints[v, 0]]
+            m00, m01, m02, m03 = w * b[0, 0], w * b[0, 1], w * b[0, 2], w * b[0, 3]
+            m10, m11, m12, m13 = w * b[1, 0], w * b[1, 1], w * b[1, 2], w * b[1, 3]
+            m20, m21, m22, m23 = w * b[2, 0], w * b[2, 1], w * b[2, 2], w * b[2, 3]
+            for k in range(1, nk):
                 w = weights[v, k]
-                if w == 0.0:
-                    continue
                 b = pal[joints[v, k]]
                 m00 += w * b[0, 0]
                 m01 += w * b[0, 1]
@@ -65,16 +70,15 @@ def _skin(skin, positions, normals, joints, weights, out_pos, out_nrm):
                 m22 += w * b[2, 2]
                 m23 += w * b[2, 3]
             x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
-            out_pos[i, v, 0] = m00 * x + m01 * y + m02 * z + m03
-            out_pos[i, v, 1] = m10 * x + m11 * y + m12 * z + m13
-            out_pos[i, v, 2] = m20 * x + m21 * y + m22 * z + m23
+            op[v, 0] = m00 * x + m01 * y + m02 * z + m03
+            op[v, 1] = m10 * x + m11 * y + m12 * z + m13
+            op[v, 2] = m20 * x + m21 * y + m22 * z + m23
             x, y, z = normals[v, 0], normals[v, 1], normals[v, 2]
             nx = m00 * x + m01 * y + m02 * z
             ny = m10 * x + m11 * y + m12 * z
             nz = m20 * x + m21 * y + m22 * z
-            length = math.sqrt(nx * nx + ny * ny + nz * nz)
-            if length > 0.0:
-                length = 1.0 / length
-            out_nrm[i, v, 0] = nx * length
-            out_nrm[i, v, 1] = ny * length
-            out_nrm[i, v, 2] = nz * length
+            length2 = nx * nx + ny * ny + nz * nz
+            inv = np.float32(1.0) / np.sqrt(length2) if length2 > zero else zero
+            on[v, 0] = nx * inv
+            on[v, 1] = ny * inv
+            on[v, 2] = nz * inv
