@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from systems.clock import MODES
+from systems.columns import column_specs
 from systems.schedule import FRAME
 
 from .errors import ApiError
@@ -12,34 +13,6 @@ from .model import Model
 from .runtime import ModelRuntime
 
 _MIN_CAPACITY = 16
-
-
-def _column_specs(layers: int, rt: ModelRuntime):
-    """name -> (shape after the instance axis, dtype, initial value). Instance axis first."""
-    j, p, v = rt.num_joints, rt.num_palette, rt.num_vertices
-    return {
-        # clock and layers
-        "layer_clip": ((layers,), np.int32, -1),
-        "layer_time": ((layers,), np.float64, 0.0),
-        "layer_sample_time": ((layers,), np.float64, 0.0),
-        "layer_speed": ((layers,), np.float32, 1.0),
-        "layer_mode": ((layers,), np.int8, 0),
-        "layer_weight": ((layers,), np.float32, 1.0),
-        # sampled layers
-        "layer_translation": ((layers, j, 3), np.float32, 0.0),
-        "layer_rotation": ((layers, j, 4), np.float32, 0.0),
-        "layer_scale": ((layers, j, 3), np.float32, 1.0),
-        # blended local pose, placement, model-space matrices
-        "local_translation": ((j, 3), np.float32, 0.0),
-        "local_rotation": ((j, 4), np.float32, 0.0),
-        "local_scale": ((j, 3), np.float32, 1.0),
-        "placement": ((4, 4), np.float32, None),
-        "model_matrices": ((j, 4, 4), np.float32, 0.0),
-        # skinning
-        "skin_matrices": ((p, 3, 4), np.float32, 0.0),
-        "vertices": ((v, 3), np.float32, 0.0),
-        "normals": ((v, 3), np.float32, 0.0),
-    }
 
 
 class Table:
@@ -71,7 +44,9 @@ class Table:
 
     def _allocate(self, capacity: int, layers: int) -> dict:
         cols = {}
-        for name, (shape, dtype, fill) in _column_specs(layers, self.runtime).items():
+        rt = self.runtime
+        for name, (shape, dtype, fill) in column_specs(layers, rt.num_joints, rt.num_palette,
+                                                        rt.num_vertices).items():
             arr = np.zeros((capacity,) + shape, dtype=dtype)
             if fill is None:
                 arr[:] = np.eye(4, dtype=dtype)

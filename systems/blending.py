@@ -7,6 +7,7 @@ import math
 from numba import njit, prange
 
 from ._quat import JIT
+from .columns import live
 
 #: Total layer weight under which a joint falls back to the rest pose (ozz-animation's rule).
 REST_THRESHOLD = 1e-6
@@ -21,12 +22,10 @@ def blend_layers(table, dt: float = 0.0) -> None:
     first contributing one (shortest path). Weights are normalised, so two layers of weight
     2 and 2 blend like 0.5 and 0.5; if ``W < REST_THRESHOLD`` the joint takes the rest pose.
     """
-    n = table.count
-    c = table.columns
+    cols = live(table, "blend_layers", "layer_clip", "layer_weight", "layer_translation", "layer_rotation",
+                "layer_scale", "local_translation", "local_rotation", "local_scale")
     rt = table.runtime
-    _blend(c["layer_clip"][:n], c["layer_weight"][:n], c["layer_translation"][:n], c["layer_rotation"][:n],
-           c["layer_scale"][:n], rt.rest_translation, rt.rest_rotation, rt.rest_scale, REST_THRESHOLD,
-           c["local_translation"][:n], c["local_rotation"][:n], c["local_scale"][:n])
+    _blend(*cols[:5], rt.rest_translation, rt.rest_rotation, rt.rest_scale, REST_THRESHOLD, *cols[5:])
 
 
 @njit(parallel=True, **JIT)

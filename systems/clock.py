@@ -6,6 +6,7 @@ import numpy as np
 from numba import njit, prange
 
 from ._quat import JIT
+from .columns import live
 
 #: Loop modes of a layer clock (values of the ``layer_mode`` column).
 LOOP, ONCE, PINGPONG = 0, 1, 2
@@ -28,9 +29,9 @@ def advance_clocks(table, dt: float) -> None:
     dt = float(dt)
     if not np.isfinite(dt):
         raise ValueError(f"advance_clocks: dt must be a finite number of seconds, got {dt}")
-    c = table.columns
-    _advance(c["layer_clip"][: table.count], c["layer_time"][: table.count], c["layer_speed"][: table.count],
-             c["layer_mode"][: table.count], table.runtime.durations, dt, c["layer_sample_time"][: table.count])
+    clip, time, speed, mode, sample_time = live(table, "advance_clocks", "layer_clip", "layer_time", "layer_speed",
+                                                "layer_mode", "layer_sample_time")
+    _advance(clip, time, speed, mode, table.runtime.durations, dt, sample_time)
 
 
 @njit(parallel=True, **JIT)

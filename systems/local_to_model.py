@@ -5,6 +5,7 @@ from __future__ import annotations
 from numba import njit, prange
 
 from ._quat import JIT
+from .columns import live
 
 
 def local_to_model(table, dt: float = 0.0) -> None:
@@ -13,10 +14,9 @@ def local_to_model(table, dt: float = 0.0) -> None:
     ``M[j] = M[parent[j]] @ T(t_j) @ R(q_j) @ S(s_j)``; roots use the character's placement as
     parent. Joints are in depth-first order (``parent[j] < j``), so one forward loop suffices.
     """
-    n = table.count
-    c = table.columns
-    _fk(table.runtime.parents, c["local_translation"][:n], c["local_rotation"][:n], c["local_scale"][:n],
-        c["placement"][:n], 0, c["model_matrices"][:n])
+    t, q, s, placement, out = live(table, "local_to_model", "local_translation", "local_rotation", "local_scale",
+                                   "placement", "model_matrices")
+    _fk(table.runtime.parents, t, q, s, placement, 0, out)
 
 
 @njit(inline="always", **JIT)

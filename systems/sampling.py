@@ -7,6 +7,7 @@ import math
 from numba import njit, prange
 
 from ._quat import JIT, slerp_into
+from .columns import live
 
 _STEP, _LINEAR, _CUBIC = 0, 1, 2
 
@@ -20,12 +21,11 @@ def sample_clips(table, dt: float = 0.0) -> None:
     use slerp along the shorter arc, CUBICSPLINE uses glTF's Hermite form (rotations
     renormalised), STEP holds the earlier key. Layers without a clip are left untouched.
     """
-    n = table.count
-    c = table.columns
+    clip, time, out_t, out_r, out_s = live(table, "sample_clips", "layer_clip", "layer_sample_time",
+                                           "layer_translation", "layer_rotation", "layer_scale")
     rt = table.runtime
-    _sample(c["layer_clip"][:n], c["layer_sample_time"][:n], rt.track_key_start, rt.track_key_count,
-            rt.track_value_start, rt.track_interp, rt.times, rt.values, rt.rest_translation, rt.rest_rotation,
-            rt.rest_scale, c["layer_translation"][:n], c["layer_rotation"][:n], c["layer_scale"][:n])
+    _sample(clip, time, rt.track_key_start, rt.track_key_count, rt.track_value_start, rt.track_interp, rt.times,
+            rt.values, rt.rest_translation, rt.rest_rotation, rt.rest_scale, out_t, out_r, out_s)
 
 
 @njit(inline="always", **JIT)

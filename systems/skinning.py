@@ -6,6 +6,7 @@ import numpy as np
 from numba import njit, prange
 
 from ._quat import JIT
+from .columns import live
 
 
 def skin_meshes(table, dt: float = 0.0) -> None:
@@ -15,12 +16,11 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     ``sum_k w_k skin[j_k] @ v`` with the blended matrix applied once per vertex; normals use the
     blended matrix's 3x3 part and are renormalised (exact for rotations and uniform scale).
     """
-    n = table.count
-    c = table.columns
+    model, skin, verts, normals = live(table, "skin_meshes", "model_matrices", "skin_matrices", "vertices",
+                                       "normals")
     rt = table.runtime
-    _palette(c["model_matrices"][:n], rt.palette_joints, rt.palette_inverse_bind, c["skin_matrices"][:n])
-    _skin(c["skin_matrices"][:n], rt.bind_positions, rt.bind_normals, rt.influence_joints, rt.influence_weights,
-          c["vertices"][:n], c["normals"][:n])
+    _palette(model, rt.palette_joints, rt.palette_inverse_bind, skin)
+    _skin(skin, rt.bind_positions, rt.bind_normals, rt.influence_joints, rt.influence_weights, verts, normals)
 
 
 @njit(parallel=True, **JIT)

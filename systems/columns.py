@@ -1,0 +1,55 @@
+"""The columns of a model table: names, shapes, dtypes and initial values, and their checks."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def column_specs(layers: int, joints: int, palette: int, vertices: int) -> dict:
+    """name -> (shape after the instance axis, dtype, initial value; None: identity matrix)."""
+    j, p, v = joints, palette, vertices
+    return {
+        # clock and layers
+        "layer_clip": ((layers,), np.int32, -1),
+        "layer_time": ((layers,), np.float64, 0.0),
+        "layer_sample_time": ((layers,), np.float64, 0.0),
+        "layer_speed": ((layers,), np.float32, 1.0),
+        "layer_mode": ((layers,), np.int8, 0),
+        "layer_weight": ((layers,), np.float32, 1.0),
+        # sampled layers
+        "layer_translation": ((layers, j, 3), np.float32, 0.0),
+        "layer_rotation": ((layers, j, 4), np.float32, 0.0),
+        "layer_scale": ((layers, j, 3), np.float32, 1.0),
+        # blended local pose, placement, model-space matrices
+        "local_translation": ((j, 3), np.float32, 0.0),
+        "local_rotation": ((j, 4), np.float32, 0.0),
+        "local_scale": ((j, 3), np.float32, 1.0),
+        "placement": ((4, 4), np.float32, None),
+        "model_matrices": ((j, 4, 4), np.float32, 0.0),
+        # skinning
+        "skin_matrices": ((p, 3, 4), np.float32, 0.0),
+        "vertices": ((v, 3), np.float32, 0.0),
+        "normals": ((v, 3), np.float32, 0.0),
+    }
+
+
+def live(table, stage: str, *names):
+    """The live rows ``[:table.count]`` of the named columns, after checking what a kernel assumes.
+
+    Raises ValueError naming the stage and column when a column is missing, has the wrong dtype,
+    fewer rows than ``table.count``, or is not C-contiguous.
+    """
+    rt = table.runtime
+    specs = column_specs(table.columns["layer_clip"].shape[1], rt.num_joints, rt.num_palette, rt.num_vertices)
+    n = table.count
+    out = []
+    for name in names:
+        arr = table.columns.get(name)
+        shape, dtype, _ = specs[name]
+        if arr is None:
+            raise ValueError(f"{stage}: the table has no column {name!r}")
+        if arr.dtype != dtype or arr.shape[1:] != shape or arr.shape[0] < n or not arr.flags.c_contiguous:
+            raise ValueError(f"{stage}: column {name!r} must be a C-contiguous {np.dtype(dtype).name} array of "
+                             f"shape (>= {n},) + {shape}, got {arr.dtype} {arr.shape}")
+        out.append(arr[:n])
+    return out

@@ -1,0 +1,43 @@
+"""systems.schedule: the frame's stages, their column checks, and zero-instance tables."""
+
+import numpy as np
+import pytest
+
+from oslecs import World
+from systems.schedule import FRAME
+from tests.synth import random_model
+
+
+def test_frame_order():
+    assert [name for name, _ in FRAME] == ["advance_clocks", "sample_clips", "blend_layers", "local_to_model",
+                                           "skin_meshes"]
+
+
+@pytest.mark.parametrize("name, stage", FRAME)
+def test_every_stage_runs_on_zero_instances(name, stage):
+    model = random_model(0)
+    world = World()
+    table = world.table(model)
+    assert table.count == 0
+    stage(table, 1 / 30)
+
+
+@pytest.mark.parametrize("name, stage", FRAME)
+def test_stages_reject_a_broken_column(name, stage):
+    model = random_model(1)
+    world = World()
+    world.spawn(model, 3, clip="c0")
+    table = world.table(model)
+    rejected = 0
+    for column in list(table.columns):
+        saved = table.columns[column]
+        table.columns[column] = saved.astype(np.float16)
+        try:
+            stage(table, 0.0)
+        except ValueError as e:
+            assert name in str(e) and column in str(e)
+            rejected += 1
+        finally:
+            table.columns[column] = saved
+    assert rejected >= 4  # every stage reads and writes at least four columns
+    stage(table, 0.0)
