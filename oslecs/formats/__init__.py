@@ -38,7 +38,7 @@ def read_text(path) -> tuple[Path, str]:
     if not data.strip():
         raise FormatError(path, "file is empty")
     try:
-        return path, data.decode("utf-8")
+        return path, data.decode("utf-8-sig")
     except UnicodeDecodeError:
         return path, data.decode("latin-1")
 
