@@ -40,6 +40,8 @@ class Table:
         self.capacity = 0
         self.columns = {}
         self.entity = np.zeros(0, np.int64)
+        self.effects = []  # effect groups (oslecs.effects.EffectGroup), applied in this order
+        self.time = 0.0  # world time in seconds, as of the last step
         self._reserve(_MIN_CAPACITY)
 
     def _allocate(self, capacity: int, layers: int) -> dict:
@@ -73,14 +75,15 @@ class Table:
 
     def view(self, start: int, stop: int) -> "TableView":
         """Rows ``start:stop`` as a table the stages can run on."""
-        return TableView(self.runtime, {k: v[start:stop] for k, v in self.columns.items()}, stop - start)
+        return TableView(self.runtime, {k: v[start:stop] for k, v in self.columns.items()}, stop - start, self.time)
 
 
 class TableView:
-    """A slice of a table's rows, with the same interface the stages read."""
+    """A slice of a table's rows, with the same interface the stages read (no effects)."""
 
-    def __init__(self, runtime, columns, count):
-        self.runtime, self.columns, self.count = runtime, columns, count
+    def __init__(self, runtime, columns, count, time):
+        self.runtime, self.columns, self.count, self.time = runtime, columns, count, time
+        self.effects = ()
 
 
 def _per_instance(value, count: int, name: str, dtype) -> np.ndarray:
@@ -116,6 +119,8 @@ class World:
         self._entity_row = np.zeros(0, np.int64)
         self._table_list: list[Table] = []
         self._next_id = 0
+        self._effect_kinds = None  # name -> EffectKind, the built-in ones first (created on first use)
+        self.time = 0.0
 
     # -- tables ------------------------------------------------------------------------------
     @property
@@ -217,6 +222,10 @@ class World:
             self._entity_row[table.entity[holes]] = holes
             table.count = new_count
         self._entity_table[ids] = -1
+        for slot in np.unique(slots):
+            for group in self._table_list[slot].effects:
+                group.keep(self._entity_table[group.entities] >= 0)
+                group.rows = self._entity_row[group.entities]
 
     def set_layer(self, ids, layer: int, *, clip=..., time=None, speed=None, weight=None, mode=None) -> None:
         """Set fields of animation layer ``layer`` of the characters ``ids`` (all of one model).
@@ -261,7 +270,9 @@ class World:
             raise ApiError(f"dt: expected a number of seconds, got {dt!r}") from None
         if not np.isfinite(dt):
             raise ApiError(f"dt: expected a finite number of seconds, got {dt}")
+        self.time += dt
         for table in self._table_list:
+            table.time = self.time
             if table.count:
                 self._run_frame(table, dt)
 
@@ -269,6 +280,57 @@ class World:
     def _run_frame(table, dt: float) -> None:
         for _, stage in FRAME:
             stage(table, dt)
+
+    # -- effects -----------------------------------------------------------------------------
+    def effect_kinds(self) -> dict:
+        """Effect kinds this world knows, by name: the built-in library and registered ones."""
+        if self._effect_kinds is None:
+            from .effects import BUILTIN_EFFECTS
+
+            self._effect_kinds = dict(BUILTIN_EFFECTS)
+        return self._effect_kinds
+
+    def register_effect(self, kind) -> None:
+        """Make a user effect kind (:class:`oslecs.effects.EffectKind`) usable by name."""
+        from .effects import EffectKind
+
+        if not isinstance(kind, EffectKind):
+            raise ApiError(f"register_effect: expected an oslecs.effects.EffectKind, got {type(kind).__name__}")
+        self.effect_kinds()[kind.name] = kind
+
+    def add_effect(self, ids, kind, joints=None, *, seed=0, keys=None, **params):
+        """Attach an effect to the characters ``ids`` (all of one model); see :mod:`oslecs.effects`.
+
+        ``kind`` is a name (built-in or registered) or an EffectKind; ``joints`` the joint names
+        (default: the kind's own choice for the skeleton); each parameter a number, a per-character
+        array or a seeded distribution (:mod:`oslecs.random`), drawn with ``seed`` and per-character
+        ``keys`` (default: 0..len(ids)-1, so adding characters does not change the others' draws).
+        Returns the effect group; takes effect at the next :meth:`step`.
+        """
+        from .effects import create_group
+
+        ids = self._check_ids(ids)
+        slots = np.unique(self._entity_table[ids])
+        if len(slots) != 1:
+            raise ApiError("add_effect: ids must be one or more characters of one model")
+        table = self._table_list[int(slots[0])]
+        if isinstance(kind, str):
+            kinds = self.effect_kinds()
+            if kind not in kinds:
+                raise ApiError(f"add_effect: unknown effect {kind!r}; known: {', '.join(sorted(kinds))}")
+            kind = kinds[kind]
+        group = create_group(kind, table.model, ids, self._entity_row[ids], joints=joints, seed=seed, keys=keys,
+                             params=params)
+        table.effects.append(group)
+        return group
+
+    def remove_effect(self, group) -> None:
+        """Detach an effect group returned by :meth:`add_effect`."""
+        for table in self._table_list:
+            if any(g is group for g in table.effects):
+                table.effects = [g for g in table.effects if g is not group]
+                return
+        raise ApiError("remove_effect: that effect group is not in this world")
 
     # -- reads -------------------------------------------------------------------------------
     def _column(self, model, name):
