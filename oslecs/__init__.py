@@ -4,11 +4,13 @@ from .errors import ApiError, FormatError, FormatWarning, OslecsError
 from .formats import load
 from .evaluate import Pose, evaluate
 from .model import Clip, Material, Model, Primitive, Skeleton, SkinnedMesh, Texture
+from .layers import blend1d
+from .masks import JointMask
 from .world import World
 
 __version__ = "0.1.0"
 
 __all__ = [
     "ApiError", "Clip", "FormatError", "FormatWarning", "Material", "Model", "OslecsError", "Primitive", "Skeleton",
-    "SkinnedMesh", "Texture", "World", "Pose", "evaluate", "load",
+    "SkinnedMesh", "Texture", "World", "Pose", "evaluate", "load", "JointMask", "blend1d",
 ]

@@ -121,6 +121,26 @@ class Skeleton:
         return np.flatnonzero(inside)
 
 
+#: Relative change of a key component below which it does not count as moving.
+MOVING_TOLERANCE = 1e-5
+
+
+def _moving_bits(values: np.ndarray, channel: int, interp: int) -> int:
+    """Component bits of one track whose key values change (tangents of cubic keys ignored)."""
+    keys = values[1::3] if interp == CUBICSPLINE else values
+    if len(keys) < 2:
+        return 0
+    if channel == ROTATION:
+        keys = keys * np.where(keys @ keys[0] < 0, -1.0, 1.0)[:, None]
+        span = np.ptp(keys[:, :3], axis=0)
+        changing = span > MOVING_TOLERANCE
+    else:
+        span = np.ptp(keys[:, :3], axis=0)
+        changing = span > MOVING_TOLERANCE * (1.0 + np.abs(keys[:, :3]).max(axis=0))
+    base = {TRANSLATION: 0, ROTATION: 3, SCALE: 6}[channel]
+    return int(sum(1 << (base + a) for a in range(3) if changing[a]))
+
+
 @dataclass(frozen=True, eq=False)
 class Clip:
     """A keyframe clip: per joint and channel, a track of keys (runtime form, immutable).
@@ -146,7 +166,13 @@ class Clip:
     values : (R, 4) float32
         Key values; translation and scale use the first three columns, rotations are xyzw.
     component_flags : (J,) uint16
-        Which components the clip animates per joint (:data:`COMPONENT_BITS`).
+        Which components the source declares animated per joint (:data:`COMPONENT_BITS`): the MD5
+        animation bits, the BVH channels, the glTF channels present.
+    moving_flags : (J,) uint16
+        Which components actually change over the clip (computed once when the clip is built).
+    flag_source : str
+        ``"bits"`` when :attr:`component_flags` are authored animation bits (MD5), else
+        ``"channels"`` (BVH) or ``"tracks"`` (glTF, synthetic clips).
     frame_count : int
         Number of distinct key times over all tracks (a BVH/MD5 clip: its frames).
     """
@@ -161,11 +187,13 @@ class Clip:
     times: np.ndarray
     values: np.ndarray
     component_flags: np.ndarray
+    moving_flags: np.ndarray
     frame_count: int = 0
+    flag_source: str = "tracks"
 
     @classmethod
     def from_tracks(cls, name: str, num_joints: int, tracks: Mapping, *, duration: float | None = None,
-                    component_flags=None, frame_count: int | None = None) -> "Clip":
+                    component_flags=None, frame_count: int | None = None, flag_source: str = "tracks") -> "Clip":
         """Build a clip from authoring tracks.
 
         Parameters
@@ -187,6 +215,7 @@ class Clip:
         interp = np.full((num_joints, 3), LINEAR, np.int8)
         vstart = np.full((num_joints, 3), -1, np.int32)
         flags = np.zeros(num_joints, np.uint16)
+        moving = np.zeros(num_joints, np.uint16)
         all_times, all_values = [], []
         nkeys = nrows = 0
         last = 0.0
@@ -227,6 +256,7 @@ class Clip:
             interp[joint, channel] = code
             vstart[joint, channel] = nrows
             flags[joint] |= COMPONENT_BITS[channel]
+            moving[joint] |= _moving_bits(vals, channel, code)
             all_times.append(times)
             all_values.append(vals)
             nkeys += len(times)
@@ -250,7 +280,9 @@ class Clip:
             times=_frozen(times_flat, np.float32),
             values=_frozen(np.concatenate(all_values) if all_values else np.zeros((0, 4)), np.float32),
             component_flags=_frozen(flags, np.uint16),
+            moving_flags=_frozen(moving, np.uint16),
             frame_count=int(frame_count),
+            flag_source=str(flag_source),
         )
 
     def track(self, joint: int, channel: int):

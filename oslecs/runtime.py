@@ -65,6 +65,41 @@ class ModelRuntime:
         self.num_vertices = mesh.num_vertices
         self.num_palette = len(self.palette_joints)
         self.primitive_ranges = tuple((p.vertex_start, p.vertex_start + p.vertex_count) for p in mesh.primitives)
+        # Masks used by this model's layers: (M, J) per-joint weights, grown by mask_id().
+        self.masks = np.zeros((0, j), np.float32)
+        self._mask_rows = {}
+        # Additive reference poses: row c < C is clip c's first frame; more rows by reference_id().
+        self.reference_translation = np.zeros((0, j, 3), np.float32)
+        self.reference_rotation = np.zeros((0, j, 4), np.float32)
+        self.reference_scale = np.zeros((0, j, 3), np.float32)
+        self._reference_rows = {}
+        for c in range(nc):
+            self.reference_id(c, 0.0)
+
+    def mask_id(self, mask) -> int:
+        """Row of ``mask`` (a :class:`oslecs.masks.JointMask`) in :attr:`masks`, added on first use."""
+        key = mask.key()
+        row = self._mask_rows.get(key)
+        if row is None:
+            row = len(self.masks)
+            self.masks = np.ascontiguousarray(np.vstack([self.masks, mask.weights[None].astype(np.float32)]))
+            self._mask_rows[key] = row
+        return row
+
+    def reference_id(self, clip: int, time: float) -> int:
+        """Row of the additive reference pose "clip ``clip`` sampled at ``time``", added on first use."""
+        key = (int(clip), float(time))
+        row = self._reference_rows.get(key)
+        if row is None:
+            from systems.sampling import sample_pose
+
+            t, q, s = sample_pose(self, int(clip), float(time))
+            row = len(self.reference_translation)
+            self.reference_translation = np.ascontiguousarray(np.concatenate([self.reference_translation, t[None]]))
+            self.reference_rotation = np.ascontiguousarray(np.concatenate([self.reference_rotation, q[None]]))
+            self.reference_scale = np.ascontiguousarray(np.concatenate([self.reference_scale, s[None]]))
+            self._reference_rows[key] = row
+        return row
 
     def clip_id(self, name) -> int:
         """Index of a clip by name (None -> -1, the empty layer)."""

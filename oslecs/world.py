@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from systems.clock import MODES
 from systems.columns import column_specs
 from systems.schedule import FRAME
 
 from .errors import ApiError
+from .layers import LayerControl, per_instance
 from .model import Model
 from .runtime import ModelRuntime
 
@@ -86,18 +86,7 @@ class TableView:
         self.effects = ()
 
 
-def _per_instance(value, count: int, name: str, dtype) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
-    if arr.ndim == 0:
-        arr = np.full(count, float(arr))
-    if arr.shape != (count,):
-        raise ApiError(f"{name}: expected a number or an array of {count} values, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ApiError(f"{name}: values must be finite numbers")
-    return arr.astype(dtype)
-
-
-class World:
+class World(LayerControl):
     """Characters of any number of models, animated together by the frame's systems.
 
     >>> world = World()
@@ -172,9 +161,9 @@ class World:
         table = self.table(model)
         clip_id = self._clip_id(table, clip)
         mode_id = self._mode_id(mode)
-        times = _per_instance(time, count, "time", np.float64)
-        speeds = _per_instance(speed, count, "speed", np.float32)
-        weights = _per_instance(weight, count, "weight", np.float32)
+        times = per_instance(time, count, "time", np.float64)
+        speeds = per_instance(speed, count, "speed", np.float32)
+        weights = per_instance(weight, count, "weight", np.float32)
         if np.any(weights < 0):
             raise ApiError("weight: blend weights must not be negative")
         places = self._placements(placement, count)
@@ -194,6 +183,7 @@ class World:
         c["layer_time"][start:stop, 0] = times
         c["layer_speed"][start:stop, 0] = speeds
         c["layer_weight"][start:stop, 0] = weights
+        c["layer_weight_target"][start:stop, 0] = weights
         c["layer_mode"][start:stop, 0] = mode_id
         c["placement"][start:stop] = places
         table.entity[start:stop] = ids
@@ -226,40 +216,6 @@ class World:
             for group in self._table_list[slot].effects:
                 group.keep(self._entity_table[group.entities] >= 0)
                 group.rows = self._entity_row[group.entities]
-
-    def set_layer(self, ids, layer: int, *, clip=..., time=None, speed=None, weight=None, mode=None) -> None:
-        """Set fields of animation layer ``layer`` of the characters ``ids`` (all of one model).
-
-        Fields left out keep their values; ``clip=None`` empties the layer. Layers beyond the
-        current count are added (empty) on demand. Takes effect at the next :meth:`step`.
-        """
-        ids = self._check_ids(ids)
-        if isinstance(layer, bool) or not isinstance(layer, (int, np.integer)) or layer < 0:
-            raise ApiError(f"layer: expected a non-negative integer, got {layer!r}")
-        slots = np.unique(self._entity_table[ids])
-        if len(slots) > 1:
-            raise ApiError("set_layer: ids must all belong to one model")
-        if len(ids) == 0:
-            return
-        table = self._table_list[int(slots[0])]
-        if layer >= table.layers:
-            table._reserve(table.capacity, layer + 1)
-        rows = self._entity_row[ids]
-        c = table.columns
-        n = len(ids)
-        if clip is not ...:
-            c["layer_clip"][rows, layer] = self._clip_id(table, clip)
-        if time is not None:
-            c["layer_time"][rows, layer] = _per_instance(time, n, "time", np.float64)
-        if speed is not None:
-            c["layer_speed"][rows, layer] = _per_instance(speed, n, "speed", np.float32)
-        if weight is not None:
-            w = _per_instance(weight, n, "weight", np.float32)
-            if np.any(w < 0):
-                raise ApiError("weight: blend weights must not be negative")
-            c["layer_weight"][rows, layer] = w
-        if mode is not None:
-            c["layer_mode"][rows, layer] = self._mode_id(mode)
 
     # -- the frame ---------------------------------------------------------------------------
     def step(self, dt: float) -> None:
@@ -360,13 +316,6 @@ class World:
             return table.runtime.clip_id(clip)
         except KeyError as e:
             raise ApiError(e.args[0]) from None
-
-    @staticmethod
-    def _mode_id(mode) -> int:
-        try:
-            return MODES[mode]
-        except (KeyError, TypeError):
-            raise ApiError(f"mode: expected one of {', '.join(MODES)}, got {mode!r}") from None
 
     @staticmethod
     def _placements(placement, count):

@@ -16,6 +16,13 @@ def column_specs(layers: int, joints: int, palette: int, vertices: int) -> dict:
         "layer_speed": ((layers,), np.float32, 1.0),
         "layer_mode": ((layers,), np.int8, 0),
         "layer_weight": ((layers,), np.float32, 1.0),
+        "layer_blend": ((layers,), np.int8, 0),  # BLEND, OVERRIDE or ADDITIVE (systems.blending)
+        "layer_mask": ((layers,), np.int32, -1),  # row of the model's mask bank; -1: every joint 1
+        "layer_reference": ((layers,), np.int32, -1),  # additive reference pose; -1: the clip's first frame
+        "layer_sync": ((layers,), np.int8, -1),  # phase-sync group; -1: free-running
+        "layer_fade_rate": ((layers,), np.float32, 0.0),  # weight change per second while fading
+        "layer_weight_target": ((layers,), np.float32, 1.0),  # where a fade-in stops
+        "layer_fade_out": ((layers,), np.float32, 0.0),  # seconds before the end of a "once" clip
         # sampled layers
         "layer_translation": ((layers, j, 3), np.float32, 0.0),
         "layer_rotation": ((layers, j, 4), np.float32, 0.0),

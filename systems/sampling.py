@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 from ._quat import JIT, slerp_into
@@ -26,6 +27,17 @@ def sample_clips(table, dt: float = 0.0) -> None:
     rt = table.runtime
     _sample(clip, time, rt.track_key_start, rt.track_key_count, rt.track_value_start, rt.track_interp, rt.times,
             rt.values, rt.rest_translation, rt.rest_rotation, rt.rest_scale, out_t, out_r, out_s)
+
+
+def sample_pose(runtime, clip: int, time: float):
+    """One local pose ``(t (J, 3), q (J, 4), s (J, 3))`` float32 of clip index ``clip`` at ``time``."""
+    j = runtime.num_joints
+    out = (np.zeros((1, 1, j, 3), np.float32), np.zeros((1, 1, j, 4), np.float32), np.zeros((1, 1, j, 3), np.float32))
+    rt = runtime
+    _sample(np.array([[clip]], np.int32), np.array([[time]], np.float64), rt.track_key_start, rt.track_key_count,
+            rt.track_value_start, rt.track_interp, rt.times, rt.values, rt.rest_translation, rt.rest_rotation,
+            rt.rest_scale, *out)
+    return out[0][0, 0], out[1][0, 0], out[2][0, 0]
 
 
 @njit(inline="always", **JIT)

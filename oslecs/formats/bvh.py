@@ -335,7 +335,7 @@ def load(path, **options) -> Model:
             tracks[(index, ROTATION)] = (times, _continuous(q), "LINEAR")
     try:
         clip = Clip.from_tracks(path.stem, nj, tracks, duration=(n - 1) * frame_time if n > 1 else 0.0,
-                                component_flags=flags, frame_count=n)
+                                component_flags=flags, frame_count=n, flag_source="channels")
     except ValueError as exc:
         raise FormatError(path, f"cannot build the clip: {exc}") from None
     return Model(

@@ -467,7 +467,7 @@ def _clip(name: str, anim: AnimFile) -> Clip:
         keys = slice(None) if flags & 0b111000 else slice(0, 1)
         tracks[(j, ROTATION)] = (times[keys], rot[keys, j], "LINEAR")
     return Clip.from_tracks(name, len(anim.names), tracks, duration=(len(pos) - 1) / anim.frame_rate,
-                            component_flags=anim.flags, frame_count=len(pos))
+                            component_flags=anim.flags, frame_count=len(pos), flag_source="bits")
 
 
 def _check_same_hierarchy(anim: AnimFile, names, parents, owner: Path):
