@@ -136,6 +136,22 @@ class LayerControl:
         elif clip is not ...:
             c["layer_reference"][rows, layer] = -1
 
+    def blend_by(self, ids, value, layers, points) -> np.ndarray:
+        """Set the weights of ``layers`` from a 1-D blend space (:func:`blend1d`); returns them.
+
+        ``world.blend_by(ids, speed, layers=[0, 1], points=[1.0, 3.0])`` blends walk (layer 0)
+        and run (layer 1) by each character's speed; with both layers in one sync group the
+        blended cycle length follows the weights.
+        """
+        ids = self._check_ids(ids)
+        layers = list(layers)
+        weights = blend1d(per_instance(value, len(ids), "value", np.float64), points)
+        if weights.shape[1] != len(layers):
+            raise ApiError(f"blend_by: {len(layers)} layers but {weights.shape[1]} points")
+        for k, layer in enumerate(layers):
+            self.set_layer(ids, layer, weight=weights[:, k])
+        return weights
+
     def layer_state(self, ids, layer: int) -> dict:
         """Current clip names, times, weights and fade rates of one layer, for inspection."""
         ids, table, rows = self._layer_table(ids, "layer_state")

@@ -66,3 +66,36 @@ def test_zero_weights_fall_back_to_rest_and_single_layer_is_copied():
     np.testing.assert_array_equal(c["local_rotation"][0], sk.rest_rotation)
     np.testing.assert_array_equal(c["local_translation"][1], c["layer_translation"][1, 1])
     np.testing.assert_allclose(c["local_rotation"][1], c["layer_rotation"][1, 1], atol=1e-7)
+
+
+def test_blend_layers_with_masks_are_normalised_per_joint():
+    from oslecs import JointMask
+
+    rng = np.random.default_rng(2)
+    model = random_model(6, joints=7)
+    sk = model.skeleton
+    n, layers = 5, 3
+    weights = rng.uniform(0.2, 1.5, size=(n, layers))
+    masks = [JointMask(sk, rng.uniform(0, 1, sk.num_joints)) for _ in range(layers)]
+    masks[1] = JointMask(sk, np.r_[np.zeros(3), np.ones(4)])
+    world = World(layers=layers)
+    ids = world.spawn(model, n, clip="c0")
+    for layer in range(layers):
+        world.set_layer(ids, layer, clip="c0", weight=weights[:, layer], mask=masks[layer])
+    table = world.table(model)
+    c = table.columns
+    j = sk.num_joints
+    c["layer_translation"][:n] = rng.normal(size=(n, layers, j, 3))
+    c["layer_rotation"][:n] = random_quats(rng, n * layers * j).reshape(n, layers, j, 4)
+    c["layer_scale"][:n] = rng.uniform(0.5, 2, size=(n, layers, j, 3))
+    blend_layers(table)
+    rest = (sk.rest_translation, sk.rest_rotation, sk.rest_scale)
+    for i in range(n):
+        for jj in range(j):
+            w = np.array([weights[i, k].astype(np.float32) * masks[k].weights[jj] for k in range(layers)], float)
+            lt, lr, ls = (c[k][i][:, jj:jj + 1].astype(float) for k in
+                          ("layer_translation", "layer_rotation", "layer_scale"))
+            et, eq, es = numpy_blend(lt, lr, ls, w, rest)
+            np.testing.assert_allclose(c["local_translation"][i, jj], et[0], atol=1e-5)
+            np.testing.assert_allclose(c["local_scale"][i, jj], es[0], atol=1e-5)
+            np.testing.assert_allclose(c["local_rotation"][i, jj], eq[0], atol=1e-5)

@@ -221,3 +221,14 @@ def test_blend1d_and_layer_argument_errors():
     other = random_model(5, joints=3)
     with pytest.raises(ApiError, match="joints"):
         world.set_layer(ids, 1, mask=JointMask(other.skeleton, [1, 1, 1]))
+
+
+def test_blend_by_speed_sets_synced_weights():
+    model = fox()
+    world = World()
+    ids = world.spawn(model, 3, clip="Walk")
+    world.set_layer(ids, 0, sync=0)
+    world.set_layer(ids, 1, clip="Run", sync=0)
+    w = world.blend_by(ids, [0.5, 2.0, 9.0], layers=[0, 1], points=[1.0, 3.0])
+    np.testing.assert_allclose(w, [[1, 0], [0.5, 0.5], [0, 1]])
+    np.testing.assert_allclose(world.layer_state(ids, 1)["weight"], [0, 0.5, 1])
