@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from .errors import OslecsError
 
 EXAMPLES = {
+    "run": "examples:\n  oslecs run scenes/demo.toml\n  oslecs run scenes/fox_blend.toml --out fox.mp4 --frames 0:90 "
+           "--resolution 640x360",
+    "validate": "example:\n  oslecs validate scenes/demo.toml",
     "info": "example:\n  oslecs info ../shared/assets/gltf/khronos/Fox.glb",
-    "bench": "example:\n  oslecs bench --sizes 1 100 1000 --frames 50 --out benchmarks/results/latest.json",
+    "bench": "examples:\n  oslecs bench --sizes 1 100 1000 --frames 50 --out benchmarks/results/latest.json\n"
+             "  oslecs bench --propagation --characters 1000 --joints 19 31 100",
 }
 
 
@@ -18,6 +23,35 @@ def _info(args) -> int:
 
     model = load(args.file)
     print(describe(model, joints=not args.brief))
+    return 0
+
+
+def _validate(args) -> int:
+    from .scene import SceneError, read_scene
+
+    try:
+        scene = read_scene(args.scene, assets=args.assets)
+    except SceneError as e:
+        print(e.report(), file=sys.stderr)
+        return 2
+    groups = scene.crowd
+    print(f"{args.scene}: ok: {len(groups)} crowd group(s), {sum(g['count'] for g in groups)} characters, "
+          f"models {', '.join(scene.models)}")
+    return 0
+
+
+def _run(args) -> int:
+    from .runner import parse_frames, parse_resolution, run_scene
+    from .scene import read_scene
+
+    frames = parse_frames(args.frames) if args.frames else None
+    resolution = parse_resolution(args.resolution) if args.resolution else None
+    scene = read_scene(args.scene, assets=args.assets)
+    summary = run_scene(scene, out=args.out, frames=frames, resolution=resolution, quiet=args.quiet)
+    if not args.quiet:
+        print(f"wrote {summary['output']}: {summary['frames']} frames of {summary['characters']} characters in "
+              f"{summary['total_s']:.1f} s; per frame: animation {summary['animation']:.1f} ms, rendering "
+              f"{summary['rendering']:.1f} ms, encoding {summary['encoding']:.1f} ms (set-up {summary['build_ms']:.0f} ms)")
     return 0
 
 
@@ -53,6 +87,24 @@ def _bench(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="oslecs", description="Animate and render crowds of skinned characters.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    p = sub.add_parser("run", help="render a scene file to video",
+                       description="Render a scene file (TOML) offscreen to MP4, GIF or PNG frames.",
+                       epilog=EXAMPLES["run"], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scene", help="scene file (.toml)")
+    p.add_argument("--out", help="output file (.mp4, .gif, or a folder for PNG frames); default: the scene's")
+    p.add_argument("--frames", metavar="A:B", help="render frames A (inclusive) to B (exclusive)")
+    p.add_argument("--resolution", metavar="WxH", help="frame size in pixels, e.g. 640x360")
+    p.add_argument("--assets", metavar="DIR", help="asset root for model paths (default: $OSLECS_ASSETS or "
+                                                   "../shared/assets)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.set_defaults(func=_run)
+    p = sub.add_parser("validate", help="check a scene file without rendering",
+                       description="Check a scene file: every key, value, model file, clip and joint name. Prints "
+                                   "each problem with its key path and line.",
+                       epilog=EXAMPLES["validate"], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scene", help="scene file (.toml)")
+    p.add_argument("--assets", metavar="DIR", help="asset root for model paths")
+    p.set_defaults(func=_validate)
     p = sub.add_parser("info", help="print a model's joints, clips and mesh sizes",
                        description="Load a BVH, glTF/GLB or MD5 file and print its joints, clips and mesh sizes.",
                        epilog=EXAMPLES["info"], formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -82,5 +134,11 @@ def main(argv=None) -> int:
         print(f"oslecs {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"oslecs {args.command}: interrupted", file=sys.stderr)
+        print(f"oslecs {args.command}: interrupted; nothing written", file=sys.stderr)
         return 130
+    except Exception as e:  # an internal error: say so in one line, with the traceback on request
+        if os.environ.get("OSLECS_DEBUG"):
+            raise
+        print(f"oslecs {args.command}: internal error: {type(e).__name__}: {e} (set OSLECS_DEBUG=1 for the "
+              f"traceback)", file=sys.stderr)
+        return 1

@@ -1,0 +1,116 @@
+"""Crowd layouts and headings: where each character of a group stands and which way it faces."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .random import uniform01
+
+UP_ROTATIONS = {  # rotation taking the file's up axis to +Y
+    "+Y": np.eye(3),
+    "-Y": np.diag([1.0, -1.0, -1.0]),
+    "+Z": np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]),
+    "-Z": np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]),
+    "+X": np.array([[0, 1.0, 0], [-1.0, 0, 0], [0, 0, 1.0]]),
+    "-X": np.array([[0, -1.0, 0], [1.0, 0, 0], [0, 0, 1.0]]),
+}
+
+
+def positions(spec: dict, count: int, seed: int, keys: np.ndarray) -> np.ndarray:
+    """``(count, 3)`` ground positions for a validated placement table (see scene_schema.PLACEMENT)."""
+    kind = spec["kind"]
+    origin = np.asarray(spec["origin"], dtype=np.float64)
+    if count == 0:
+        return np.zeros((0, 3))
+    if kind == "grid":
+        cols = spec["columns"] or max(1, math.ceil(math.sqrt(count)))
+        rows = math.ceil(count / cols)
+        k = np.arange(count)
+        x = (k % cols - (cols - 1) / 2) * spec["spacing"]
+        z = (k // cols - (rows - 1) / 2) * spec["spacing"]
+        return origin + np.stack([x, np.zeros(count), z], axis=1)
+    if kind in ("random", "disc"):
+        return origin + _scatter(spec, count, seed, keys)
+    if kind == "line":
+        a, b = np.asarray(spec["start"]), np.asarray(spec["end"])
+        s = np.linspace(0, 1, count) if count > 1 else np.array([0.5])
+        return a + s[:, None] * (b - a)
+    if kind == "path":
+        return _along_path(np.asarray(spec["points"], dtype=np.float64), count)[0]
+    pos = np.asarray(spec["positions"], dtype=np.float64)
+    if len(pos) < count:
+        raise ValueError(f"placement: {len(pos)} positions listed for {count} characters")
+    return pos[:count]
+
+
+def _scatter(spec, count, seed, keys):
+    """Uniform in a rectangle or disc, rejecting points nearer than ``min_spacing`` (bounded tries)."""
+    min_d = spec["min_spacing"]
+    out = np.zeros((count, 3))
+    placed = 0
+    for k in range(count):
+        for attempt in range(64):
+            u = uniform01(seed, f"placement.{attempt}.u", keys[k:k + 1])[0]
+            v = uniform01(seed, f"placement.{attempt}.v", keys[k:k + 1])[0]
+            if spec["kind"] == "random":
+                w, d = spec["size"]
+                p = np.array([(u - 0.5) * w, 0.0, (v - 0.5) * d])
+            else:
+                r = spec["radius"] * math.sqrt(u)
+                p = np.array([r * math.cos(2 * math.pi * v), 0.0, r * math.sin(2 * math.pi * v)])
+            if min_d <= 0 or placed == 0 or np.min(np.linalg.norm(out[:placed] - p, axis=1)) >= min_d:
+                break
+        out[placed] = p  # after 64 tries the last candidate is kept: dense crowds still place everyone
+        placed += 1
+    return out
+
+
+def _along_path(points, count):
+    seg = np.diff(points, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(length)])
+    s = np.linspace(0, cum[-1], count) if count > 1 else np.array([cum[-1] / 2])
+    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    f = np.where(length[k] > 0, (s - cum[k]) / np.where(length[k] > 0, length[k], 1), 0)
+    pos = points[k] + f[:, None] * seg[k]
+    return pos, seg[k]
+
+
+def headings(spec: dict, placement: dict, pos: np.ndarray, seed: int, keys: np.ndarray) -> np.ndarray:
+    """Heading angles (radians about +Y, 0 faces +Z) for each character."""
+    n = len(pos)
+    kind = spec["kind"]
+    if kind == "fixed":
+        return np.full(n, math.radians(spec["angle"]))
+    if kind == "random":
+        return 2 * math.pi * uniform01(seed, "facing", keys)
+    if kind == "toward":
+        d = np.asarray(spec["point"]) - pos
+        return np.arctan2(d[:, 0], d[:, 2])
+    # along: the direction of the line or path, else +Z
+    if placement["kind"] == "line":
+        d = np.asarray(placement["end"]) - np.asarray(placement["start"])
+        return np.full(n, math.atan2(d[0], d[2]))
+    if placement["kind"] == "path":
+        _, d = _along_path(np.asarray(placement["points"], dtype=np.float64), n)
+        return np.arctan2(d[:, 0], d[:, 2])
+    return np.zeros(n)
+
+
+def placement_matrices(pos: np.ndarray, heading: np.ndarray, scale: float, up: str) -> np.ndarray:
+    """``(n, 4, 4)`` model-to-world transforms: ``T(pos) @ R_y(heading) @ S(scale) @ R_up``."""
+    n = len(pos)
+    c, s = np.cos(heading), np.sin(heading)
+    ry = np.zeros((n, 3, 3))
+    ry[:, 0, 0] = c
+    ry[:, 0, 2] = s
+    ry[:, 1, 1] = 1.0
+    ry[:, 2, 0] = -s
+    ry[:, 2, 2] = c
+    m = np.zeros((n, 4, 4))
+    m[:, :3, :3] = ry @ (scale * UP_ROTATIONS[up])
+    m[:, :3, 3] = pos
+    m[:, 3, 3] = 1.0
+    return m

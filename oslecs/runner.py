@@ -1,0 +1,295 @@
+"""Run a scene: build its world, play its actions, move its camera, render and encode every frame."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time as _time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ApiError
+from .masks import JointMask
+from .placement import headings, placement_matrices, positions
+from .random import Choice, Normal, Uniform, uniform01
+from .scene import Scene
+from .world import World
+
+
+def _seed(*parts) -> int:
+    return zlib.crc32(repr(parts).encode()) & 0x7FFFFFFF
+
+
+def distribution(spec):
+    """A scene value (number or validated distribution dict) as a number or an oslecs.random distribution."""
+    if spec is None or isinstance(spec, (int, float, list)):
+        return spec
+    kind, args = spec["kind"], spec["args"]
+    if kind == "uniform":
+        return Uniform(*args)
+    if kind == "normal":
+        return Normal(args[0], args[1], clip=tuple(spec["clip"]) if spec.get("clip") else None)
+    return Choice(args, weights=spec.get("weights"))
+
+
+def draw(spec, seed, stream, keys) -> np.ndarray:
+    """Per-character values ``(n,)`` of a scene number/distribution."""
+    d = distribution(spec)
+    if isinstance(d, (int, float)):
+        return np.full(len(keys), float(d))
+    return np.asarray(d.draw(seed, stream, keys), dtype=np.float64)
+
+
+def _choose(spec, seed, stream, keys) -> list:
+    """Per-character picks of a {choice = [...]} over arbitrary items (clip names, colours)."""
+    items = spec["args"]
+    w = np.asarray(spec.get("weights") or [1.0] * len(items), dtype=np.float64)
+    cum = np.cumsum(w / w.sum())
+    u = uniform01(seed, stream, keys)
+    idx = np.minimum(np.searchsorted(cum, u, side="right"), len(items) - 1)
+    return [items[k] for k in idx]
+
+
+@dataclass
+class Group:
+    model: object
+    ids: np.ndarray
+    spec: dict
+    seed: int
+
+
+@dataclass
+class Run:
+    """A scene turned into a world: its groups, timed actions and per-character tints."""
+
+    scene: Scene
+    world: World
+    groups: list
+    events: list = field(default_factory=list)  # (time, model, ids, action spec, mask), sorted by time
+    tints: dict = field(default_factory=dict)  # model -> (ids, (n, 3) rgb)
+    centre: np.ndarray = None
+    extent: float = 1.0
+
+    def fire_actions(self, now: float) -> None:
+        """Start every action whose time has come (they start between frames)."""
+        while self.events and self.events[0][0] <= now + 1e-9:
+            _, _, ids, act, mask = self.events.pop(0)
+            alive = ids[self.world._entity_table[ids] >= 0]
+            if len(alive):
+                self.world.play(alive, act["clip"], mask=mask, blend=act["blend"], weight=act["weight"],
+                                speed=act["speed"], fade_in=act["fade_in"], fade_out=act["fade_out"])
+
+
+def _mask(model, spec, clip_name):
+    if spec is None:
+        return None
+    sk = model.skeleton
+    if spec["kind"] == "clip":
+        return JointMask.from_clip(sk, model.clips[clip_name])
+    if spec["kind"] == "subtree":
+        return JointMask.subtree(sk, spec["root"], weight=spec["weight"], include_root=spec["include_root"])
+    return JointMask.joints(sk, spec["joints"], weight=spec["weight"])
+
+
+def build(scene: Scene, effect_kinds=None) -> Run:
+    """Spawn every group of ``scene`` into a fresh World (deterministic for a given scene and seed)."""
+    data = scene.data
+    world = World()
+    for kind in (effect_kinds or {}).values():
+        world.register_effect(kind)
+    scene_seed = data["scene"]["seed"]
+    groups, events, all_pos = [], [], []
+    tints = {}
+    for gi, g in enumerate(data["crowd"]):
+        model = scene.models[g["model"]]
+        mspec = data["models"][g["model"]]
+        seed = g["seed"] if g["seed"] is not None else _seed(scene_seed, "crowd", gi)
+        n = g["count"]
+        keys = np.arange(n, dtype=np.int64)
+        pos = positions(g["placement"], n, seed, keys)
+        head = headings(g["facing"], g["placement"], pos, seed, keys)
+        place = placement_matrices(pos, head, mspec["scale"], mspec["up"])
+        all_pos.append(pos)
+        if isinstance(g["clip"], dict):
+            clips = _choose(g["clip"], seed, "clip", keys)
+        else:
+            clips = [g["clip"]] * n
+        ids = world.spawn(model, n, clip=None, time=draw(g["time"], seed, "time", keys),
+                          speed=draw(g["speed"], seed, "speed", keys), mode=g["mode"], placement=place)
+        for name in sorted({c for c in clips if c is not None}):
+            sel = np.array([c == name for c in clips])
+            world.set_layer(ids[sel], 0, clip=name)
+        for k, layer in enumerate(g["layers"]):
+            world.set_layer(ids, k + 1, clip=layer["clip"], weight=draw(layer["weight"], seed, f"layer{k}.weight", keys),
+                            time=draw(layer["time"], seed, f"layer{k}.time", keys),
+                            speed=draw(layer["speed"], seed, f"layer{k}.speed", keys), mode=layer["mode"],
+                            blend=layer["blend"], mask=_mask(model, layer["mask"], layer["clip"]), sync=layer["sync"])
+        if g["layers"] and any(layer["sync"] is not None for layer in g["layers"]):
+            first = next(layer["sync"] for layer in g["layers"] if layer["sync"] is not None)
+            world.set_layer(ids, 0, sync=first)
+        for k, act in enumerate(g["actions"]):
+            chosen = uniform01(seed, f"action{k}.pick", keys) < act["fraction"]
+            at = draw(act["at"], seed, f"action{k}.at", keys)
+            mask = _mask(model, act["mask"], act["clip"])
+            for t in np.unique(at[chosen]):
+                events.append((float(t), model, ids[chosen & (at == t)], act, mask))
+        for k, eff in enumerate(g["effects"]):
+            joints = eff["joints"]
+            if eff["subtree"] is not None:
+                from .effects import subtree
+
+                joints = subtree(model.skeleton, eff["subtree"])
+            params = {name: distribution(v) for name, v in eff["params"].items()}
+            eseed = eff["seed"] if eff["seed"] is not None else _seed(seed, "effect", k)
+            world.add_effect(ids, eff["kind"], joints, seed=eseed, keys=keys, **params)
+        base = np.asarray(mspec["tint"] or [1.0, 1.0, 1.0])[:3]
+        if isinstance(g["tint"], dict):
+            rgb = np.asarray(_choose(g["tint"], seed, "tint", keys), dtype=np.float64)[:, :3] * base
+        else:
+            rgb = np.tile(np.asarray(g["tint"] or [1.0, 1.0, 1.0])[:3] * base, (n, 1))
+        if g["tint_jitter"] > 0:
+            rgb = rgb * (1.0 + g["tint_jitter"] * (2 * uniform01(seed, "tint_jitter", keys) - 1))[:, None]
+        prev_ids, prev_rgb = tints.get(model, (np.zeros(0, np.int64), np.zeros((0, 3))))
+        tints[model] = (np.concatenate([prev_ids, ids]), np.concatenate([prev_rgb, np.clip(rgb, 0, 1)]))
+        groups.append(Group(model, ids, g, seed))
+    events.sort(key=lambda e: e[0])
+    pos = np.concatenate(all_pos) if all_pos else np.zeros((0, 3))
+    centre = pos.mean(axis=0) if len(pos) else np.zeros(3)
+    extent = float(np.max(np.linalg.norm(pos - centre, axis=1))) if len(pos) else 1.0
+    return Run(scene, world, groups, events, tints, centre, max(extent, 1.0))
+
+
+def camera_at(run: Run, t: float, aspect: float):
+    """The scene camera at time ``t`` (fixed, orbit around the crowd, or following a character)."""
+    from .camera import Camera
+
+    cam = run.scene.data["camera"]
+    target = np.asarray(cam["target"]) if cam["target"] is not None else run.centre + [0.0, 1.0, 0.0]
+    if cam["mode"] == "fixed":
+        return Camera(position=cam["position"], target=tuple(target), yfov_deg=cam["fov"])
+    if cam["mode"] == "orbit":
+        radius = cam["radius"] or (run.extent * 1.6 + 4.0)
+        a = 2 * math.pi * t / cam["period"] if cam["period"] > 0 else 0.0
+        eye = target + np.array([radius * math.sin(a), cam["height"], radius * math.cos(a)])
+        return Camera(position=tuple(eye), target=tuple(target), yfov_deg=cam["fov"])
+    group = run.groups[min(cam["group"], len(run.groups) - 1)]
+    world = run.world
+    alive = group.ids[world._entity_table[group.ids] >= 0]
+    if not len(alive):
+        return Camera(position=cam["position"], target=tuple(target), yfov_deg=cam["fov"])
+    entity = alive[min(cam["member"], len(alive) - 1)]
+    row = int(world._entity_row[entity])
+    m = world.joint_world_matrices(group.model)[row]
+    root = m[0, :3, 3].astype(np.float64)
+    place = world.table(group.model).columns["placement"][row]
+    forward = place[:3, 2] / max(np.linalg.norm(place[:3, 2]), 1e-9)
+    eye = root - forward * cam["distance"] + np.array([0.0, cam["height"], 0.0])
+    return Camera(position=tuple(eye), target=tuple(root), yfov_deg=cam["fov"])
+
+
+def frame_range(scene: Scene, frames=None) -> range:
+    out = scene.output
+    if frames is not None:
+        return range(*frames)
+    if out["frames"] is not None:
+        return range(int(out["frames"][0]), int(out["frames"][1]))
+    return range(int(round(out["duration"] * out["fps"])))
+
+
+def parse_frames(text: str):
+    """``"A:B"`` -> (A, B) for ``--frames``; ApiError on anything else."""
+    try:
+        a, b = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise ApiError(f"--frames: expected FIRST:END (e.g. 0:90), got {text!r}") from None
+    if not 0 <= a < b:
+        raise ApiError(f"--frames: expected 0 <= FIRST < END, got {text!r}")
+    return a, b
+
+
+def parse_resolution(text: str):
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise ApiError(f"--resolution: expected WIDTHxHEIGHT (e.g. 640x360), got {text!r}") from None
+    if w < 16 or h < 16:
+        raise ApiError(f"--resolution: expected at least 16x16 pixels, got {text!r}")
+    return w, h
+
+
+def _stderr(msg):
+    print(msg, file=sys.stderr)
+
+
+def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=False, effect_kinds=None) -> dict:
+    """Render ``scene`` to its output (or ``out``); returns the timing summary (ms per frame)."""
+    from .render import Renderer
+    from .video import open_writer
+
+    data = scene.data
+    o = data["output"]
+    width, height = resolution or (int(o["resolution"][0]), int(o["resolution"][1]))
+    fps = float(o["fps"])
+    dt = 1.0 / fps
+    rng = frame_range(scene, frames)
+    path = Path(out or o["path"])
+    ground = data["ground"]
+    lights = _lights(data["lights"])
+    t_build = _time.perf_counter()
+    run = build(scene, effect_kinds)
+    build_ms = (_time.perf_counter() - t_build) * 1e3
+    timings = {"animation": [], "rendering": [], "encoding": []}
+    bar = None
+    with Renderer(width, height, background=tuple(o["background"][:3]), ground=ground["enabled"],
+                  ground_color=tuple(ground["color"][:3]), ground_size=ground["size"] or None,
+                  shadows=ground["shadows"]) as renderer:
+        for model, (ids, rgb) in run.tints.items():
+            renderer.set_tint(model, ids, rgb)
+        with open_writer(path, fps=fps, size=(width, height)) as writer:
+            if not quiet:
+                from tqdm import tqdm
+
+                bar = tqdm(total=len(rng), unit="frame", file=sys.stderr, dynamic_ncols=True, leave=True)
+            try:
+                for f in range(rng.stop):
+                    t0 = _time.perf_counter()
+                    now = f * dt
+                    run.fire_actions(now)
+                    run.world.step(dt if f else 0.0)
+                    t1 = _time.perf_counter()
+                    if f < rng.start:
+                        continue
+                    frame = renderer.render(run.world, camera_at(run, now, width / height), lights)
+                    t2 = _time.perf_counter()
+                    writer.write(frame)
+                    t3 = _time.perf_counter()
+                    timings["animation"].append(t1 - t0)
+                    timings["rendering"].append(t2 - t1)
+                    timings["encoding"].append(t3 - t2)
+                    if bar is not None:
+                        bar.update(1)
+            finally:
+                if bar is not None:
+                    bar.close()
+    summary = {k: float(np.mean(v) * 1e3) if v else 0.0 for k, v in timings.items()}
+    summary.update(frames=len(rng), build_ms=build_ms, output=str(path),
+                   characters=run.world.count(), total_s=float(sum(map(sum, timings.values()))) + build_ms / 1e3)
+    return summary
+
+
+def _lights(specs):
+    from .camera import AmbientLight, DirectionalLight, PointLight
+
+    if not specs:
+        return None
+    out = [AmbientLight()]
+    for s in specs:
+        if s["type"] == "directional":
+            out.append(DirectionalLight(direction=tuple(s["direction"]), color=tuple(s["color"][:3]),
+                                        intensity=s["intensity"]))
+        else:
+            out.append(PointLight(position=tuple(s["position"]), color=tuple(s["color"][:3]), intensity=s["intensity"]))
+    return out

@@ -1,0 +1,291 @@
+"""Scene files: read a TOML crowd run, validate every key before work starts, resolve its assets."""
+
+from __future__ import annotations
+
+import difflib
+import os
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import FormatError, OslecsError
+from .schema import Problem, validate
+from .scene_schema import SCENE
+
+PROCEDURAL = {"procedural:humanoid"}
+OUTPUT_KINDS = {".mp4": "mp4", ".gif": "gif", ".png": "png", "": "png"}
+
+
+class SceneError(OslecsError, ValueError):
+    """A scene file is invalid: every problem with its key path, the bad value and its line."""
+
+    def __init__(self, path, problems: list):
+        self.path = str(path)
+        self.problems = problems
+        first = problems[0]
+        more = f" (and {len(problems) - 1} more problem{'s' * (len(problems) > 2)}; `oslecs validate` lists them)" \
+            if len(problems) > 1 else ""
+        super().__init__(f"{self.path}: {first}{more}")
+
+    def report(self) -> str:
+        """Every problem, one per line."""
+        return "\n".join(f"{self.path}: {p}" for p in self.problems)
+
+
+@dataclass
+class Scene:
+    """A validated scene: the cleaned document (defaults filled in) and its loaded models."""
+
+    path: Path
+    data: dict
+    models: dict = field(default_factory=dict)  # name -> oslecs.Model
+    model_paths: dict = field(default_factory=dict)  # name -> resolved path or "procedural:..."
+
+    @property
+    def crowd(self) -> list:
+        return self.data["crowd"]
+
+    @property
+    def output(self) -> dict:
+        return self.data["output"]
+
+
+# -- where a key is in the file ------------------------------------------------------------------
+
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([^\[\]#]+?)\s*\]\]?\s*(#.*)?$")
+_SEGMENT = re.compile(r"([^.\[\]]+)(?:\[(\d+)\])?")
+
+
+def _norm(name: str) -> str:
+    return ".".join(part.strip().strip("\"'") for part in name.split("."))
+
+
+def locate(source: str, path: str) -> int | None:
+    """1-based line of the key ``path`` (``crowd[2].effects[0].amplitude``) in TOML ``source``.
+
+    Follows table headers (``[x]``, ``[[x]]`` counted for indices) and ``key =`` lines; keys
+    inside inline tables resolve to the line of the inline table. Best effort: None if lost.
+    """
+    lines = source.splitlines()
+    headers = []
+    for i, line in enumerate(lines):
+        m = _HEADER.match(line)
+        if m:
+            headers.append((i, _norm(m.group(2)), m.group(1) == "[["))
+    start, stop = 0, len(lines)
+    prefix = ""
+    found = None
+    for seg, index in _SEGMENT.findall(path):
+        name = f"{prefix}.{seg}" if prefix else seg
+        inside = [h for h in headers if start <= h[0] < stop]
+        if index:
+            matches = [h for h in inside if h[1] == name and h[2]]
+            k = int(index)
+            if k < len(matches):
+                line = matches[k][0]
+                nxt = [h[0] for h in inside if h[0] > line and (h[1] == name or not h[1].startswith(name + "."))]
+                start, stop, prefix, found = line, (nxt[0] if nxt else stop), name, line + 1
+                continue
+            key_line = _key_line(lines, start, stop, inside, seg)
+            return key_line if key_line is not None else found
+        table = [h for h in inside if h[1] == name and not h[2]]
+        if table:
+            line = table[0][0]
+            nxt = [h[0] for h in inside if h[0] > line and not h[1].startswith(name + ".")]
+            start, stop, prefix, found = line, (nxt[0] if nxt else stop), name, line + 1
+            continue
+        if any(h[1].startswith(name + ".") for h in inside):
+            prefix = name
+            continue
+        key_line = _key_line(lines, start, stop, inside, seg)
+        return key_line if key_line is not None else found
+    return found
+
+
+def _key_line(lines, start, stop, headers_inside, key):
+    own_end = min([h[0] for h in headers_inside if h[0] > start] + [stop])
+    pattern = re.compile(r'^\s*(?:"{0}"|\'{0}\'|{0})\s*='.format(re.escape(key)))
+    for i in range(start, own_end):
+        if pattern.match(lines[i]):
+            return i + 1
+    return None
+
+
+# -- reading and validating ------------------------------------------------------------------------
+
+def default_asset_roots(assets=None) -> list:
+    """Asset roots to try, in order: ``assets`` (``--assets``), ``OSLECS_ASSETS``, ``../shared/assets``."""
+    if assets:
+        return [Path(assets)]
+    env = os.environ.get("OSLECS_ASSETS")
+    if env:
+        return [Path(env)]
+    roots = []
+    for base in (Path.cwd(), Path(__file__).resolve().parents[1]):
+        candidate = base.parent / "shared" / "assets"
+        if candidate.is_dir() and candidate.resolve() not in [r.resolve() for r in roots]:
+            roots.append(candidate)
+    return roots
+
+
+def resolve_asset(relpath: str, scene_dir: Path, roots: list) -> tuple[Path | None, list]:
+    """The first existing of ``relpath`` relative to the scene file, then to each asset root."""
+    p = Path(relpath).expanduser()
+    tried = [p] if p.is_absolute() else [scene_dir / p] + [r / p for r in roots]
+    for candidate in tried:
+        if candidate.is_file():
+            return candidate, tried
+    return None, tried
+
+
+def read_scene(path, *, assets=None, load_models: bool = True) -> Scene:
+    """Parse and validate a scene file; raises :class:`SceneError` listing every problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(path, "no such scene file" if not path.exists() else "is not a file")
+    source = path.read_bytes().decode("utf-8", errors="replace")
+    try:
+        doc = tomllib.loads(source)
+    except tomllib.TOMLDecodeError as e:
+        m = re.search(r"line (\d+)", str(e))
+        raise SceneError(path, [Problem("", f"TOML syntax error: {e}", int(m.group(1)) if m else None)]) from None
+    problems: list = []
+    data = validate(doc, SCENE, "", problems)
+    scene = Scene(path=path, data=data)
+    if not problems:
+        _cross_check(scene, problems, assets, load_models)
+    for p in problems:
+        if p.line is None:
+            p.line = locate(source, p.path)
+    if problems:
+        raise SceneError(path, problems)
+    return scene
+
+
+def _did_you_mean(word, options):
+    close = difflib.get_close_matches(str(word), list(options), n=1, cutoff=0.5)
+    return f'; did you mean "{close[0]}"?' if close else ""
+
+
+def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> None:
+
+    data = scene.data
+    roots = default_asset_roots(assets)
+    if not data["crowd"]:
+        problems.append(Problem("crowd", "a scene needs at least one [[crowd]] group"))
+    used = {g["model"] for g in data["crowd"]}
+    for i, group in enumerate(data["crowd"]):
+        if group["model"] not in data["models"]:
+            problems.append(Problem(f"crowd[{i}].model", f"no model named {group['model']!r} in [models]"
+                                                         f"{_did_you_mean(group['model'], data['models'])}"))
+    for name, spec in data["models"].items():
+        if spec is None or name not in used and not load_models:
+            continue
+        where = f"models.{name}.path"
+        if spec["path"] in PROCEDURAL:
+            scene.model_paths[name] = spec["path"]
+        elif spec["path"].startswith("procedural:"):
+            problems.append(Problem(where, f"unknown procedural model {spec['path']!r}; known: "
+                                           f"{', '.join(sorted(PROCEDURAL))}"))
+            continue
+        else:
+            found, tried = resolve_asset(spec["path"], scene.path.parent, roots)
+            if found is None:
+                problems.append(Problem(where, f"model file not found; tried: {', '.join(map(str, tried))}"
+                                               + ("" if roots else " (no asset root: pass --assets DIR or set "
+                                                                    "OSLECS_ASSETS)")))
+                continue
+            scene.model_paths[name] = found
+        if spec.get("texture"):
+            tex, tried = resolve_asset(spec["texture"], scene.path.parent, roots)
+            if tex is None:
+                problems.append(Problem(f"models.{name}.texture", f"image not found; tried: {', '.join(map(str, tried))}"))
+            else:
+                spec["texture"] = str(tex)
+        if load_models and name in used:
+            try:
+                scene.models[name] = _load_model(scene.model_paths[name])
+            except OslecsError as e:
+                problems.append(Problem(where, f"cannot load the model: {e}"))
+    out = data["output"]
+    ext = Path(out["path"]).suffix.lower()
+    if ext not in OUTPUT_KINDS:
+        problems.append(Problem("output.path", f"unknown output type {ext!r}; expected .mp4, .gif, .png or a folder"))
+    w, h = out["resolution"]
+    if w != int(w) or h != int(h) or w < 16 or h < 16:
+        problems.append(Problem("output.resolution", f"expected whole numbers of pixels >= 16, got {[w, h]}"))
+    if out["frames"] is not None:
+        a, b = out["frames"]
+        if a != int(a) or b != int(b) or not 0 <= a < b:
+            problems.append(Problem("output.frames", f"expected [first, end) with 0 <= first < end, got {[a, b]}"))
+    if not problems and load_models:
+        for i, group in enumerate(data["crowd"]):
+            _check_group(scene, i, group, problems)
+
+
+def _load_model(path):
+    from .formats import load
+
+    if path == "procedural:humanoid":
+        from .humanoid import humanoid
+
+        return humanoid()
+    return load(path)
+
+
+def _check_group(scene, i, group, problems):
+    from .effects import BUILTIN_EFFECTS
+
+    model = scene.models.get(group["model"])
+    if model is None:
+        return
+    clips = model.clips
+    base = f"crowd[{i}]"
+
+    def check_clip(name, where):
+        if name is not None and name not in clips:
+            problems.append(Problem(where, f"model {group['model']!r} has no clip {name!r}{_did_you_mean(name, clips)}"
+                                           f"; its clips: {', '.join(clips) or '(none)'}"))
+
+    def check_joint(name, where):
+        if name not in model.skeleton.names:
+            problems.append(Problem(where, f"model {group['model']!r} has no joint {name!r}"
+                                           f"{_did_you_mean(name, model.skeleton.names)}"))
+
+    def check_mask(mask, where):
+        if mask is None or mask["kind"] == "clip":
+            return
+        for j in [mask["root"]] if mask["kind"] == "subtree" else mask["joints"]:
+            check_joint(j, where)
+
+    clip = group["clip"]
+    if isinstance(clip, dict):
+        for k, name in enumerate(clip["args"]):
+            check_clip(name, f"{base}.clip.choice[{k}]")
+    else:
+        check_clip(clip, f"{base}.clip")
+    for k, layer in enumerate(group["layers"]):
+        check_clip(layer["clip"], f"{base}.layers[{k}].clip")
+        check_mask(layer["mask"], f"{base}.layers[{k}].mask")
+    for k, action in enumerate(group["actions"]):
+        check_clip(action["clip"], f"{base}.actions[{k}].clip")
+        check_mask(action["mask"], f"{base}.actions[{k}].mask")
+    for k, effect in enumerate(group["effects"]):
+        where = f"{base}.effects[{k}]"
+        kind = BUILTIN_EFFECTS.get(effect["kind"])
+        if kind is None:
+            problems.append(Problem(f"{where}.kind", f"unknown effect {effect['kind']!r}"
+                                                     f"{_did_you_mean(effect['kind'], BUILTIN_EFFECTS)}; known: "
+                                                     f"{', '.join(sorted(BUILTIN_EFFECTS))}"))
+            continue
+        names = [p.name for p in kind.params] + [o.name for o in kind.options]
+        for key in effect["params"]:
+            if key not in names:
+                problems.append(Problem(f"{where}.{key}", f"effect {kind.name!r} has no parameter {key!r}"
+                                                          f"{_did_you_mean(key, names)}; its parameters: "
+                                                          f"{', '.join(names)}"))
+        for j in effect["joints"] or []:
+            check_joint(j, f"{where}.joints")
+        if effect["subtree"] is not None:
+            check_joint(effect["subtree"], f"{where}.subtree")

@@ -1,0 +1,298 @@
+"""Every key of a scene file, declared once: type, default, unit, meaning, example."""
+
+from __future__ import annotations
+
+import difflib
+
+from .schema import Problem, Table, boolean, custom, list_of, number, one_of, show, string, vector
+
+PLACEMENTS = ("grid", "random", "disc", "line", "path", "list")
+BLEND_MODES = ("blend", "override", "additive")
+LOOP_MODES = ("loop", "once", "pingpong")
+UP_AXES = ("+Y", "+Z", "-Y", "-Z", "+X", "-X")
+
+
+def _is_number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _distribution(value, path, problems, *, of="number"):
+    """A number, or ``{uniform = [a, b]}``, ``{normal = [mean, std], clip = [lo, hi]}``, ``{choice = [...]}``."""
+    expected = f"expected a {of} or a distribution ({{uniform = [a, b]}}, {{normal = [mean, std]}}, {{choice = [...]}})"
+    if _is_number(value):
+        return float(value)
+    if not isinstance(value, dict):
+        problems.append(Problem(path, f"{expected}, got {show(value)}"))
+        return None
+    kinds = [k for k in ("uniform", "normal", "choice") if k in value]
+    allowed = {"uniform": {"uniform"}, "normal": {"normal", "clip"}, "choice": {"choice", "weights"}}
+    if len(kinds) != 1:
+        problems.append(Problem(path, f"{expected}, got {show(value)}"))
+        return None
+    kind = kinds[0]
+    for key in value:
+        if key not in allowed[kind]:
+            close = difflib.get_close_matches(key, sorted(allowed[kind]), n=1)
+            hint = f'; did you mean "{close[0]}"?' if close else ""
+            problems.append(Problem(f"{path}.{key}", f"unknown key in a {kind} distribution{hint}"))
+    args = value[kind]
+    if kind in ("uniform", "normal"):
+        if not (isinstance(args, list) and len(args) == 2 and all(_is_number(a) for a in args)):
+            problems.append(Problem(f"{path}.{kind}", f"expected two numbers, got {show(args)}"))
+            return None
+        if kind == "uniform" and args[1] < args[0]:
+            problems.append(Problem(f"{path}.uniform", f"expected [low, high] with low <= high, got {show(args)}"))
+        if kind == "normal" and args[1] < 0:
+            problems.append(Problem(f"{path}.normal", f"the standard deviation must not be negative, got {args[1]}"))
+        clip = value.get("clip")
+        if clip is not None and not (isinstance(clip, list) and len(clip) == 2 and all(_is_number(c) for c in clip)
+                                     and clip[0] <= clip[1]):
+            problems.append(Problem(f"{path}.clip", f"expected [low, high] numbers, got {show(clip)}"))
+            clip = None
+        return {"kind": kind, "args": [float(a) for a in args], "clip": clip}
+    if not isinstance(args, list) or not args:
+        problems.append(Problem(f"{path}.choice", f"expected a non-empty list, got {show(args)}"))
+        return None
+    weights = value.get("weights")
+    if weights is not None and not (isinstance(weights, list) and len(weights) == len(args)
+                                    and all(_is_number(w) and w >= 0 for w in weights) and sum(weights) > 0):
+        problems.append(Problem(f"{path}.weights", f"expected {len(args)} non-negative numbers, got {show(weights)}"))
+        weights = None
+    return {"kind": "choice", "args": args, "weights": weights}
+
+
+def dist(default=None, *, doc="", unit="", example="", low=None, high=None):
+    def check(value, path, problems):
+        out = _distribution(value, path, problems)
+        if isinstance(out, dict) and out["kind"] == "choice":
+            if not all(_is_number(a) for a in out["args"]):
+                problems.append(Problem(f"{path}.choice", f"expected numbers, got {show(out['args'])}"))
+        if isinstance(out, float) and ((low is not None and out < low) or (high is not None and out > high)):
+            problems.append(Problem(path, f"expected a number between {low} and {high}, got {show(value)}"))
+        return out
+
+    return custom("number or distribution", check, default, doc=doc, unit=unit, example=example)
+
+
+def _color(value, path, problems):
+    if isinstance(value, list) and len(value) in (3, 4) and all(_is_number(c) and 0 <= c <= 1 for c in value):
+        return [float(c) for c in value]
+    problems.append(Problem(path, f"expected a colour [r, g, b] with components in 0..1, got {show(value)}"))
+    return None
+
+
+def color(default=None, *, doc="", example="[0.8, 0.2, 0.2]"):
+    return custom("colour [r, g, b] (0..1)", _color, default, doc=doc, example=example)
+
+
+def color_choice(default=None, *, doc="", example="{choice = [[1, 0, 0], [0, 0, 1]]}"):
+    def check(value, path, problems):
+        if isinstance(value, dict):
+            out = _distribution(value, path, problems, of="colour")
+            if isinstance(out, dict):
+                if out["kind"] != "choice":
+                    problems.append(Problem(path, "a colour distribution must be {choice = [[r, g, b], ...]}"))
+                    return None
+                out["args"] = [_color(c, f"{path}.choice[{i}]", problems) for i, c in enumerate(out["args"])]
+            return out
+        return _color(value, path, problems)
+
+    return custom("colour or {choice = [colours]}", check, default, doc=doc, example=example)
+
+
+def clip_choice(default=None, *, doc="", example='"walk" or {choice = ["walk", "idle"], weights = [3, 1]}'):
+    def check(value, path, problems):
+        if isinstance(value, str):
+            return value
+        out = _distribution(value, path, problems, of="clip name")
+        if isinstance(out, dict) and (out["kind"] != "choice" or not all(isinstance(a, str) for a in out["args"])):
+            problems.append(Problem(path, f"expected a clip name or {{choice = [names]}}, got {show(value)}"))
+            return None
+        if isinstance(out, float):
+            problems.append(Problem(path, f"expected a clip name or {{choice = [names]}}, got {show(value)}"))
+            return None
+        return out
+
+    return custom("clip name or {choice = [names], weights = [...]}", check, default, doc=doc, example=example)
+
+
+def _mask(value, path, problems):
+    if value == "clip":
+        return {"kind": "clip"}
+    if isinstance(value, dict):
+        keys = set(value)
+        if keys <= {"subtree", "weight", "include_root"} and isinstance(value.get("subtree"), str):
+            return {"kind": "subtree", "root": value["subtree"], "weight": float(value.get("weight", 1.0)),
+                    "include_root": bool(value.get("include_root", True))}
+        if keys <= {"joints", "weight"} and isinstance(value.get("joints"), list) \
+                and all(isinstance(j, str) for j in value["joints"]):
+            return {"kind": "joints", "joints": value["joints"], "weight": float(value.get("weight", 1.0))}
+    problems.append(Problem(path, 'expected "clip", {subtree = "JointName"} or {joints = ["A", "B"]}, got '
+                                  f"{show(value)}"))
+    return None
+
+
+MASK = custom('"clip", {subtree = NAME} or {joints = [NAMES]}', _mask, None,
+              doc="joints the layer drives: the joints its clip moves, a joint and all below it, or a list",
+              example='{subtree = "RightShoulder"}')
+
+
+def _placement_extra(out, path, problems):
+    need = {"grid": ["spacing"], "random": ["size"], "disc": ["radius"], "line": ["start", "end"],
+            "path": ["points"], "list": ["positions"]}.get(out.get("kind"), [])
+    for key in need:
+        if out.get(key) is None:
+            problems.append(Problem(f"{path}.{key}", f'required for placement kind "{out.get("kind")}"'))
+
+
+PLACEMENT = Table({
+    "kind": string("grid", doc="how characters are laid out", choices=PLACEMENTS),
+    "origin": vector(3, [0.0, 0.0, 0.0], doc="centre of the layout (grid, random, disc)", unit="m"),
+    "spacing": number(1.5, doc="distance between neighbours (grid)", unit="m", low=0),
+    "columns": number(None, integer=True, low=1, doc="grid columns (default: about a square)"),
+    "size": vector(2, None, doc="width (x) and depth (z) of the rectangle (random)", unit="m"),
+    "radius": number(None, doc="radius of the disc (disc)", unit="m", low=0),
+    "min_spacing": number(0.0, doc="minimum distance between characters (random, disc)", unit="m", low=0),
+    "start": vector(3, None, doc="first point of the line (line)", unit="m"),
+    "end": vector(3, None, doc="last point of the line (line)", unit="m"),
+    "points": list_of(vector(3), default=None, doc="polyline the characters are spread along (path)",
+                      example="[[0, 0, 0], [5, 0, 5]]"),
+    "positions": list_of(vector(3), default=None, doc="one position per character (list)"),
+}, doc="Where the group's characters stand. Positions are on the ground (y = 0 unless given).",
+    extra=_placement_extra)
+
+
+def _facing(value, path, problems):
+    if _is_number(value):
+        return {"kind": "fixed", "angle": float(value)}
+    if value in ("random", "along"):
+        return {"kind": value}
+    if isinstance(value, dict) and set(value) == {"toward"} and isinstance(value["toward"], list) \
+            and len(value["toward"]) == 3 and all(_is_number(v) for v in value["toward"]):
+        return {"kind": "toward", "point": [float(v) for v in value["toward"]]}
+    problems.append(Problem(path, 'expected an angle in degrees, "random", "along" or {toward = [x, y, z]}, got '
+                                  f"{show(value)}"))
+    return None
+
+
+LAYER = Table({
+    "clip": string(None, doc="clip of this layer", required=True),
+    "weight": dist(1.0, doc="blend weight", low=0),
+    "blend": string("blend", doc="blend mode (see systems.blending)", choices=BLEND_MODES),
+    "mask": MASK,
+    "sync": number(None, integer=True, low=0, high=7, doc="phase-sync group shared with other layers"),
+    "time": dist(0.0, doc="start time on the clip", unit="s", example="{uniform = [0, 1]}"),
+    "speed": dist(1.0, doc="playback rate (negative: backwards)"),
+    "mode": string("loop", doc="clock mode", choices=LOOP_MODES),
+}, doc="Extra animation layers above layer 0, in order.", array=True)
+
+ACTION = Table({
+    "clip": string(None, doc="clip to play once", required=True),
+    "fraction": number(1.0, doc="share of the group that plays it (chosen with the group seed)", low=0, high=1),
+    "at": dist(0.0, doc="start time of each character's action", unit="s", example="{uniform = [1, 8]}"),
+    "mask": MASK,
+    "blend": string("override", doc="blend mode", choices=BLEND_MODES),
+    "weight": number(1.0, doc="weight at full strength", low=0),
+    "speed": number(1.0, doc="playback rate"),
+    "fade_in": number(0.2, doc="fade-in time", unit="s", low=0),
+    "fade_out": number(0.2, doc="fade-out time before the clip ends", unit="s", low=0),
+}, doc="Triggered one-shot actions (a wave), on a free layer, fading in and out.", array=True)
+
+
+def _effect_param(value, path, problems):
+    if isinstance(value, list):
+        if all(_is_number(v) for v in value):
+            return [float(v) for v in value]
+        problems.append(Problem(path, f"expected numbers, got {show(value)}"))
+        return None
+    return _distribution(value, path, problems)
+
+
+EFFECT = Table({
+    "kind": string(None, doc="effect name: a built-in (lean, sway, limp, look_at, jitter, proportions) or "
+                             "one registered by the program", required=True),
+    "joints": list_of(string(), default=None, doc="joints it acts on (default: the effect's own choice)"),
+    "subtree": string(None, doc="instead of joints: this joint and everything below it"),
+    "seed": number(None, integer=True, doc="seed of its parameter draws (default: derived from the group seed)"),
+}, doc="Function-controlled effects. Every other key is a parameter or option of the effect kind: a "
+       "number, a list (vectors), or a distribution drawn per character.", array=True,
+    open_keys=custom("parameter", _effect_param))
+
+CROWD = Table({
+    "model": string(None, doc="name of a [models.NAME] table", required=True),
+    "count": number(1, integer=True, low=0, doc="number of characters"),
+    "seed": number(None, integer=True, doc="seed of the group's random choices (default: from the scene seed)"),
+    "placement": PLACEMENT,
+    "facing": custom('angle, "random", "along" or {toward = [x, y, z]}', _facing, {"kind": "fixed", "angle": 0.0},
+                     doc="heading about the up axis; 0 faces +z", unit="degrees", example='"random"'),
+    "clip": clip_choice(None, doc="clip of layer 0 (none: the rest pose)"),
+    "time": dist(0.0, doc="start time on the clip (per character)", unit="s", example="{uniform = [0, 1]}"),
+    "speed": dist(1.0, doc="playback rate (per character)", example="{normal = [1, 0.1], clip = [0.7, 1.3]}"),
+    "mode": string("loop", doc="clock mode of layer 0", choices=LOOP_MODES),
+    "tint": color_choice(None, doc="colour multiplier per character (default: the model's tint)"),
+    "tint_jitter": number(0.0, doc="random brightness variation per character", low=0, high=1),
+    "layers": LAYER,
+    "actions": ACTION,
+    "effects": EFFECT,
+}, doc="A group of characters of one model.", array=True, required=True)
+
+MODEL = Table({
+    "path": string(None, doc='model file (.glb .gltf .md5mesh .md5anim .bvh) or "procedural:humanoid"',
+                   required=True, example='"gltf/khronos/Fox.glb"'),
+    "scale": number(1.0, doc="uniform scale from file units to metres", low=0, example="0.01"),
+    "up": string("+Y", doc="the file's up axis (turned to +Y)", choices=UP_AXES),
+    "tint": color(None, doc="colour multiplier for every character of the model"),
+    "texture": string(None, doc="image file replacing the model's base-colour textures"),
+}, doc="Models by name, used by crowd groups.")
+
+CAMERA = Table({
+    "mode": string("fixed", doc="fixed, orbiting the crowd, or following one character",
+                   choices=("fixed", "orbit", "follow")),
+    "position": vector(3, [0.0, 4.0, 12.0], doc="eye position (fixed)", unit="m"),
+    "target": vector(3, None, doc="point looked at (default: the crowd's centre)", unit="m"),
+    "fov": number(45.0, doc="vertical field of view", unit="degrees", low=1, high=170),
+    "radius": number(None, doc="orbit radius (default: fits the crowd)", unit="m", low=0),
+    "height": number(4.0, doc="eye height above the target (orbit, follow)", unit="m"),
+    "period": number(20.0, doc="time for one orbit", unit="s", low=0),
+    "group": number(0, integer=True, low=0, doc="crowd group of the followed character (follow)"),
+    "member": number(0, integer=True, low=0, doc="index of the followed character in its group (follow)"),
+    "distance": number(6.0, doc="distance behind the followed character", unit="m", low=0),
+}, doc="The camera.")
+
+LIGHT = Table({
+    "type": string("directional", doc="light type", choices=("directional", "point")),
+    "direction": vector(3, [-0.4, -1.0, -0.6], doc="direction the light travels (directional)"),
+    "position": vector(3, [0.0, 6.0, 0.0], doc="position (point)", unit="m"),
+    "color": color([1.0, 1.0, 1.0], doc="light colour"),
+    "intensity": number(3.0, doc="intensity (pyrender units)", low=0),
+}, doc="Lights; without any, a key light and a fill light are used.", array=True)
+
+GROUND = Table({
+    "enabled": boolean(True, doc="draw a ground plane at y = 0"),
+    "color": color([0.55, 0.57, 0.55], doc="ground colour"),
+    "size": number(0.0, doc="side of the square ground (0: fits the crowd)", unit="m", low=0),
+    "shadows": string("contact", doc="contact darkening under characters, or none", choices=("contact", "none")),
+}, doc="The ground plane.")
+
+OUTPUT = Table({
+    "path": string("out.mp4", doc="output file: .mp4 (H.264), .gif, or a folder / .png pattern for PNG frames"),
+    "resolution": vector(2, [640.0, 360.0], doc="width and height in pixels", example="[1280, 720]"),
+    "fps": number(30.0, doc="frames per second", low=1, high=240),
+    "duration": number(5.0, doc="length of the run", unit="s", low=0),
+    "frames": vector(2, None, doc="frame range [first, end) instead of duration"),
+    "background": color([0.78, 0.84, 0.9], doc="background colour"),
+}, doc="What is rendered and where it goes.")
+
+SCENE = Table({
+    "scene": Table({
+        "name": string("", doc="title"),
+        "seed": number(0, integer=True, doc="seed of every random choice not given its own seed"),
+        "description": string("", doc="free text"),
+    }, doc="The scene as a whole."),
+    "models": Table({}, entry=MODEL, doc="Models by name."),
+    "crowd": CROWD,
+    "camera": CAMERA,
+    "lights": LIGHT,
+    "ground": GROUND,
+    "output": OUTPUT,
+}, doc="A scene file.")
