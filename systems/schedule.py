@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from .blending import blend_layers
 from .clock import advance_clocks
+from .effects import apply_post_effects, apply_pre_effects
 from .local_to_model import local_to_model
 from .sampling import sample_clips
 from .skinning import skin_meshes
@@ -13,6 +14,8 @@ FRAME = (
     ("advance_clocks", advance_clocks),
     ("sample_clips", sample_clips),
     ("blend_layers", blend_layers),
+    ("apply_pre_effects", apply_pre_effects),
     ("local_to_model", local_to_model),
+    ("apply_post_effects", apply_post_effects),
     ("skin_meshes", skin_meshes),
 )

@@ -13,7 +13,8 @@ def test_bench_pipeline_report_shape():
     report = bench_pipeline(model, [0, 1, 5], frames=2, warmup=1)
     assert [r["n"] for r in report["results"]] == [0, 1, 5]
     assert set(report["results"][1]["stages_ms"]) == {"advance_clocks", "sample_clips", "blend_layers",
-                                                      "local_to_model", "skin_meshes"}
+                                                      "apply_pre_effects", "local_to_model", "apply_post_effects",
+                                                      "skin_meshes"}
     assert "skin_meshes" in format_table(report)
 
 

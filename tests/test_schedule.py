@@ -9,8 +9,8 @@ from tests.synth import random_model
 
 
 def test_frame_order():
-    assert [name for name, _ in FRAME] == ["advance_clocks", "sample_clips", "blend_layers", "local_to_model",
-                                           "skin_meshes"]
+    assert [name for name, _ in FRAME] == ["advance_clocks", "sample_clips", "blend_layers", "apply_pre_effects",
+                                           "local_to_model", "apply_post_effects", "skin_meshes"]
 
 
 @pytest.mark.parametrize("name, stage", FRAME)

@@ -1,0 +1,82 @@
+"""Stages 3b and 4b: apply effect groups before (local pose) and after (world matrices) forward kinematics."""
+
+from __future__ import annotations
+
+from numba import njit, prange
+
+from .columns import live
+from .local_to_model import local_matrix, store_product
+
+# No cache=True here: the kernels are specialised on the effect function passed to them, and
+# numba cannot key an on-disk cache on a function argument (it would rewrite the index every run).
+_KERNEL_JIT = dict(nogil=True, fastmath=True)
+
+_PRE_COLUMNS = ("layer_clip", "layer_sample_time", "local_translation", "local_rotation", "local_scale")
+
+
+def apply_pre_effects(table, dt: float = 0.0) -> None:
+    """Run every ``"pre"`` effect group of the table on ``local_translation/rotation/scale (n, J, 3|4|3)``.
+
+    Groups run in ``table.effects`` order; each calls its kind's function once per character and
+    joint of the group, ``fn(time, phase, params[r], k, joint_data[k], t, q, s)`` with
+    ``time = table.time`` and ``phase`` layer 0's normalised clip time (see :mod:`oslecs.effects`).
+    Reads ``layer_clip``, ``layer_sample_time`` for the phase. A table without effect groups only
+    has its columns checked.
+    """
+    clip, sample_time, lt, lr, ls = live(table, "apply_pre_effects", *_PRE_COLUMNS)
+    durations = table.runtime.durations
+    for g in table.effects:
+        if g.kind.stage == "pre" and len(g.rows):
+            _apply_pre(g.kind.function, g.rows, g.joints, g.joint_data, g.params, float(table.time), clip,
+                       sample_time, durations, lt, lr, ls)
+
+
+def apply_post_effects(table, dt: float = 0.0) -> None:
+    """Run every ``"post"`` effect group on ``model_matrices (n, J, 4, 4)``, then re-propagate.
+
+    For each character and joint ``j`` of a group: ``fn(time, phase, params[r], k, joint_data[k],
+    M[j])`` changes the joint's world matrix in place, then only ``j``'s descendants are
+    recomputed, ``M[d] = M[parent[d]] @ T(t_d) @ R(q_d) @ S(s_d)`` in increasing index order
+    (the group's precomputed descendant list); every other joint is left untouched.
+    """
+    clip, sample_time, lt, lr, ls, model = live(table, "apply_post_effects", *_PRE_COLUMNS, "model_matrices")
+    rt = table.runtime
+    for g in table.effects:
+        if g.kind.stage == "post" and len(g.rows):
+            _apply_post(g.kind.function, g.rows, g.joints, g.joint_data, g.params, float(table.time), clip,
+                        sample_time, rt.durations, rt.parents, g.descendant_start, g.descendants, lt, lr, ls, model)
+
+
+@njit(inline="always", **_KERNEL_JIT)
+def _phase(clip, sample_time, durations, i):
+    c = clip[i, 0]
+    if c < 0:
+        return 0.0
+    d = durations[c]
+    if d <= 0.0:
+        return 0.0
+    return sample_time[i, 0] / d
+
+
+@njit(parallel=True, **_KERNEL_JIT)
+def _apply_pre(fn, rows, joints, joint_data, params, time, clip, sample_time, durations, lt, lr, ls):
+    for r in prange(rows.shape[0]):
+        i = rows[r]
+        phase = _phase(clip, sample_time, durations, i)
+        for k in range(joints.shape[0]):
+            j = joints[k]
+            fn(time, phase, params[r], k, joint_data[k], lt[i, j], lr[i, j], ls[i, j])
+
+
+@njit(parallel=True, **_KERNEL_JIT)
+def _apply_post(fn, rows, joints, joint_data, params, time, clip, sample_time, durations, parents, desc_start,
+                desc, lt, lr, ls, model):
+    for r in prange(rows.shape[0]):
+        i = rows[r]
+        phase = _phase(clip, sample_time, durations, i)
+        out = model[i]
+        for k in range(joints.shape[0]):
+            fn(time, phase, params[r], k, joint_data[k], out[joints[k]])
+            for e in range(desc_start[k], desc_start[k + 1]):
+                d = desc[e]
+                store_product(out[parents[d]], local_matrix(lt[i, d], lr[i, d], ls[i, d]), out[d])
