@@ -139,7 +139,7 @@ def number(default=MISSING, *, doc="", unit="", example="", low=None, high=None,
         if low is not None and v < low or high is not None and v > high:
             rng = f"between {low} and {high}" if low is not None and high is not None else (
                 f">= {low}" if low is not None else f"<= {high}")
-            problems.append(Problem(path, f"expected a {kind} {rng}, got {show(v)}"))
+            problems.append(Problem(path, f"expected {'an integer' if integer else 'a number'} {rng}, got {show(v)}"))
         return v
 
     rng = f" ({low}..{high})" if low is not None or high is not None else ""

@@ -1,0 +1,192 @@
+"""Scene files: parsing, every kind of validation error (key path, line, value), asset lookup, building."""
+
+import textwrap
+
+import numpy as np
+import pytest
+
+from oslecs.scene import SceneError, locate, read_scene
+from oslecs.runner import build, camera_at, frame_range, parse_frames, parse_resolution
+from oslecs.errors import ApiError
+from tests.shared import ASSETS, asset
+
+FOX = """
+[scene]
+seed = 3
+
+[models.fox]
+path = "gltf/khronos/Fox.glb"
+scale = 0.02
+
+[[crowd]]
+model = "fox"
+count = 12
+clip = {choice = ["Walk", "Run"], weights = [3, 1]}
+time = {uniform = [0, 1]}
+speed = {normal = [1.0, 0.1], clip = [0.8, 1.2]}
+placement = {kind = "random", size = [10, 10], min_spacing = 1.0}
+facing = "random"
+tint = {choice = [[1, 0.8, 0.8], [0.8, 1, 0.8]]}
+
+[[crowd.effects]]
+kind = "jitter"
+amplitude = {uniform = [0, 8]}
+
+[[crowd.actions]]
+clip = "Survey"
+fraction = 0.5
+at = {uniform = [0.2, 1.0]}
+mask = "clip"
+
+[output]
+path = "fox.mp4"
+duration = 2
+"""
+
+
+def write(tmp_path, text, name="scene.toml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def problems(tmp_path, text, **kw):
+    with pytest.raises(SceneError) as e:
+        read_scene(write(tmp_path, text), assets=ASSETS, **kw)
+    return e.value
+
+
+def test_valid_scene_builds_deterministically(tmp_path):
+    asset("gltf/khronos/Fox.glb")
+    path = write(tmp_path, FOX)
+    runs = []
+    for _ in range(2):
+        run = build(read_scene(path, assets=ASSETS))
+        for f in range(30):
+            run.fire_actions(f / 30)
+            run.world.step(1 / 30 if f else 0.0)
+        runs.append(run)
+    a, b = (r.world.vertices(r.groups[0].model) for r in runs)
+    np.testing.assert_array_equal(a, b)
+    assert runs[0].world.count() == 12 and len(frame_range(runs[0].scene)) == 60
+    # some characters play the action (a layer was used) and the placements keep min spacing
+    pos = runs[0].world.table(runs[0].groups[0].model).columns["placement"][:12, :3, 3]
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(12) * 99
+    assert d.min() >= 1.0 - 1e-6
+
+
+def test_bad_value_names_key_path_value_and_line(tmp_path):
+    text = FOX.replace('amplitude = {uniform = [0, 8]}', 'amplitude = "big"')
+    err = problems(tmp_path, text)
+    line = text.splitlines().index('amplitude = "big"') + 1
+    assert str(err.problems[0]) == ('crowd[0].effects[0].amplitude: expected a number or a distribution '
+                                    f'({{uniform = [a, b]}}, {{normal = [mean, std]}}, {{choice = [...]}}), got "big" '
+                                    f'(line {line})')
+    assert "scene.toml" in str(err)
+
+
+def test_unknown_keys_get_did_you_mean(tmp_path):
+    err = problems(tmp_path, FOX.replace("facing =", "facng =").replace("[output]", "[outptu]"))
+    text = err.report()
+    assert 'crowd[0].facng: unknown key; did you mean "facing"?' in text
+    assert 'outptu: unknown key; did you mean "output"?' in text
+
+
+def test_bad_enum_type_and_range_errors(tmp_path):
+    text = FOX + '\n[camera]\nmode = "orbitt"\nfov = 400\n'
+    err = problems(tmp_path, text.replace("count = 12", "count = -3"))
+    report = err.report()
+    assert 'camera.mode: expected one of "fixed", "orbit", "follow", got "orbitt"; did you mean "orbit"?' in report
+    assert "camera.fov: expected a number between 1 and 170, got 400" in report
+    assert "crowd[0].count: expected an integer >= 0, got -3" in report
+
+
+def test_distribution_errors(tmp_path):
+    err = problems(tmp_path, FOX.replace("clip = [0.8, 1.2]", "clipp = [0.8, 1.2]")
+                   .replace("time = {uniform = [0, 1]}", "time = {uniform = [1, 0]}"))
+    report = err.report()
+    assert 'crowd[0].speed.clipp: unknown key in a normal distribution; did you mean "clip"?' in report
+    assert "crowd[0].time.uniform: expected [low, high] with low <= high" in report
+
+
+def test_cross_checks_models_clips_joints_effects(tmp_path):
+    asset("gltf/khronos/Fox.glb")
+    text = (FOX.replace('"Survey"', '"Surveyy"').replace('kind = "jitter"', 'kind = "jiter"')
+            + '\n[[crowd]]\nmodel = "foxx"\n')
+    report = problems(tmp_path, text).report()
+    assert "crowd[1].model: no model named 'foxx' in [models]; did you mean \"fox\"?" in report
+    text = FOX.replace('"Survey"', '"Surveyy"').replace('kind = "jitter"', 'kind = "jiter"')
+    report = problems(tmp_path, text).report()
+    assert "crowd[0].actions[0].clip: model 'fox' has no clip 'Surveyy'; did you mean \"Survey\"?" in report
+    assert "crowd[0].effects[0].kind: unknown effect 'jiter'; did you mean \"jitter\"?" in report
+    text = FOX.replace("amplitude = {uniform = [0, 8]}", "amplitud = 3")
+    report = problems(tmp_path, text).report()
+    assert "effect 'jitter' has no parameter 'amplitud'; did you mean \"amplitude\"?" in report
+    text = FOX.replace('mask = "clip"', 'mask = {subtree = "b_Neck_04x"}')
+    assert "has no joint 'b_Neck_04x'; did you mean \"b_Neck_04\"?" in problems(tmp_path, text).report()
+
+
+def test_missing_model_file_lists_paths_tried(tmp_path):
+    err = problems(tmp_path, FOX.replace("gltf/khronos/Fox.glb", "gltf/nope/Fox.glb"))
+    msg = str(err.problems[0])
+    assert msg.startswith("models.fox.path: model file not found; tried: ")
+    assert str(tmp_path / "gltf/nope/Fox.glb") in msg and str(ASSETS / "gltf/nope/Fox.glb") in msg
+    assert "(line 6)" in msg
+
+
+def test_toml_syntax_error_and_missing_file(tmp_path):
+    err = problems(tmp_path, "[scene\nseed = 1\n")
+    assert "TOML syntax error" in str(err) and "(line 1)" in str(err)
+    from oslecs.errors import FormatError
+
+    with pytest.raises(FormatError, match="no such scene file"):
+        read_scene(tmp_path / "missing.toml")
+
+
+def test_placement_requirements_and_output_checks(tmp_path):
+    text = FOX.replace('placement = {kind = "random", size = [10, 10], min_spacing = 1.0}',
+                       'placement = {kind = "line"}').replace('path = "fox.mp4"', 'path = "fox.avi"')
+    report = problems(tmp_path, text).report()
+    assert 'crowd[0].placement.start: required for placement kind "line"' in report
+    text = FOX.replace('path = "fox.mp4"', 'path = "fox.avi"')
+    assert "output.path: unknown output type '.avi'" in problems(tmp_path, text).report()
+
+
+def test_locate_finds_keys_in_headers_arrays_and_inline_tables():
+    src = textwrap.dedent("""\
+        [scene]
+        seed = 1
+        [models.a]
+        path = "x"
+        [[crowd]]
+        model = "a"
+        placement = {kind = "grid"}
+        [[crowd.effects]]
+        kind = "sway"
+        [[crowd]]
+        model = "b"
+        [[crowd.effects]]
+        kind = "lean"
+        angle = 3
+        """)
+    assert locate(src, "scene.seed") == 2
+    assert locate(src, "models.a.path") == 4
+    assert locate(src, "crowd[0].placement.kind") == 7
+    assert locate(src, "crowd[1].effects[0].angle") == 14
+    assert locate(src, "crowd[1].effects[0]") == 12
+    assert locate(src, "crowd[0].effects[0].kind") == 9
+
+
+def test_cli_argument_parsers_and_cameras(tmp_path):
+    assert parse_frames("3:9") == (3, 9)
+    with pytest.raises(ApiError):
+        parse_frames("9:3")
+    assert parse_resolution("640x360") == (640, 360)
+    with pytest.raises(ApiError):
+        parse_resolution("640")
+    asset("gltf/khronos/Fox.glb")
+    for mode in ("fixed", "orbit", "follow"):
+        run = build(read_scene(write(tmp_path, FOX + f'\n[camera]\nmode = "{mode}"\n'), assets=ASSETS))
+        run.world.step(0.0)
+        cam = camera_at(run, 1.0, 16 / 9)
+        assert np.all(np.isfinite(cam.position))
