@@ -205,9 +205,11 @@ def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> Non
                 spec["texture"] = str(tex)
         if load_models and name in used:
             try:
-                scene.models[name] = _load_model(scene.model_paths[name])
+                model = _load_model(scene.model_paths[name])
             except OslecsError as e:
                 problems.append(Problem(where, f"cannot load the model: {e}"))
+                continue
+            scene.models[name] = _retextured(model, spec["texture"]) if spec.get("texture") else model
     out = data["output"]
     ext = Path(out["path"]).suffix.lower()
     if ext not in OUTPUT_KINDS:
@@ -222,6 +224,18 @@ def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> Non
     if not problems and load_models:
         for i, group in enumerate(data["crowd"]):
             _check_group(scene, i, group, problems)
+
+
+def _retextured(model, image_path):
+    """The model with every primitive's base-colour texture replaced by ``image_path``."""
+    from dataclasses import replace
+
+    from .model import Material, Texture
+
+    tex = Texture(name=Path(image_path).name, path=str(image_path))
+    prims = tuple(replace(p, material=replace(p.material or Material(name="material"), texture=tex))
+                  for p in model.mesh.primitives)
+    return replace(model, mesh=replace(model.mesh, primitives=prims))
 
 
 def _load_model(path):

@@ -296,3 +296,27 @@ SCENE = Table({
     "ground": GROUND,
     "output": OUTPUT,
 }, doc="A scene file.")
+
+
+def reference() -> str:
+    """The scene-file key reference (docs/scenes.md is this text; a test keeps them equal)."""
+    from .schema import reference_markdown
+
+    intro = (
+        "Generated from `oslecs/scene_schema.py` by `python -m oslecs.scene_schema > docs/scenes.md`.\n\n"
+        "A scene file is TOML. Numbers marked *number or distribution* take a plain number or a seeded\n"
+        "per-character distribution: `{uniform = [low, high]}`, `{normal = [mean, std], clip = [low, high]}`\n"
+        "(clamped) or `{choice = [a, b, c], weights = [1, 1, 2]}`. Draws depend only on the seed and the\n"
+        "character's index in its group, so adding characters does not change the others. Model paths are\n"
+        "relative to the scene file, then to the asset root (`--assets DIR`, `OSLECS_ASSETS`, or\n"
+        "`../shared/assets` when it exists). Every problem is reported with its key path and line,\n"
+        "e.g. `crowd[2].effects[0].amplitude: expected a number or a distribution ..., got \"big\" (line 41)`.\n"
+        "The scenes in `scenes/` use every feature.\n"
+    )
+    text = reference_markdown(SCENE, "Scene file reference")
+    head, _, rest = text.partition("\n\n")
+    return f"{head}\n\n{intro}\n{rest}"
+
+
+if __name__ == "__main__":
+    print(reference(), end="")

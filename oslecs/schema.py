@@ -142,7 +142,12 @@ def number(default=MISSING, *, doc="", unit="", example="", low=None, high=None,
             problems.append(Problem(path, f"expected {'an integer' if integer else 'a number'} {rng}, got {show(v)}"))
         return v
 
-    rng = f" ({low}..{high})" if low is not None or high is not None else ""
+    if low is not None and high is not None:
+        rng = f" ({low}..{high})"
+    elif low is not None:
+        rng = f" (>= {low})"
+    else:
+        rng = f" (<= {high})" if high is not None else ""
     return Key(kind + rng, check, default, doc, unit, example, required)
 
 

@@ -190,3 +190,12 @@ def test_cli_argument_parsers_and_cameras(tmp_path):
         run.world.step(0.0)
         cam = camera_at(run, 1.0, 16 / 9)
         assert np.all(np.isfinite(cam.position))
+
+
+def test_reference_doc_is_up_to_date():
+    from pathlib import Path
+
+    from oslecs.scene_schema import reference
+
+    doc = Path(__file__).resolve().parents[1] / "docs" / "scenes.md"
+    assert doc.read_text() == reference(), "regenerate: python -m oslecs.scene_schema > docs/scenes.md"
