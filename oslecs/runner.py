@@ -122,8 +122,16 @@ def build(scene: Scene, effect_kinds=None) -> Run:
         for name in sorted({c for c in clips if c is not None}):
             sel = np.array([c == name for c in clips])
             world.set_layer(ids[sel], 0, clip=name)
+        loco = g["locomotion"]
+        first_free = 1
+        if loco["clips"]:
+            value = draw(loco["value"], seed, "locomotion", keys)
+            for k, name in enumerate(loco["clips"]):
+                world.set_layer(ids, k, clip=name, sync=0, mode="loop", time=0.0 if k else None)
+            world.blend_by(ids, value, layers=range(len(loco["clips"])), points=loco["points"])
+            first_free = len(loco["clips"])
         for k, layer in enumerate(g["layers"]):
-            world.set_layer(ids, k + 1, clip=layer["clip"], weight=draw(layer["weight"], seed, f"layer{k}.weight", keys),
+            world.set_layer(ids, k + first_free, clip=layer["clip"], weight=draw(layer["weight"], seed, f"layer{k}.weight", keys),
                             time=draw(layer["time"], seed, f"layer{k}.time", keys),
                             speed=draw(layer["speed"], seed, f"layer{k}.speed", keys), mode=layer["mode"],
                             blend=layer["blend"], mask=_mask(model, layer["mask"], layer["clip"]), sync=layer["sync"])

@@ -273,6 +273,8 @@ def _check_group(scene, i, group, problems):
         for j in [mask["root"]] if mask["kind"] == "subtree" else mask["joints"]:
             check_joint(j, where)
 
+    for k, name in enumerate(group["locomotion"]["clips"] or []):
+        check_clip(name, f"{base}.locomotion.clips[{k}]")
     clip = group["clip"]
     if isinstance(clip, dict):
         for k, name in enumerate(clip["args"]):

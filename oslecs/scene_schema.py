@@ -218,6 +218,25 @@ EFFECT = Table({
        "number, a list (vectors), or a distribution drawn per character.", array=True,
     open_keys=custom("parameter", _effect_param))
 
+def _locomotion_extra(out, path, problems):
+    if out.get("clips") and out.get("points") is not None and len(out["clips"]) != len(out["points"]):
+        problems.append(Problem(f"{path}.points", f"expected one point per clip ({len(out['clips'])}), "
+                                                  f"got {len(out['points'])}"))
+    pts = out.get("points") or []
+    if any(b <= a for a, b in zip(pts, pts[1:])):
+        problems.append(Problem(f"{path}.points", f"expected increasing numbers, got {show(pts)}"))
+
+
+LOCOMOTION = Table({
+    "clips": list_of(string(), default=None, doc="cycles blended by the parameter, in order (layers 0..K-1)",
+                     example='["Walk", "Run"]'),
+    "points": list_of(number(), default=None, doc="parameter value at which each clip has full weight",
+                      unit="m/s", example="[0.6, 2.4]"),
+    "value": dist(1.0, doc="each character's parameter (its speed)", unit="m/s", example="{uniform = [0.6, 2.4]}"),
+}, doc="Phase-synchronised locomotion: the clips play in one sync group, weighted by a 1-D blend of the "
+       "parameter (oslecs.blend1d), so feet stay in step and the cycle length follows the weights. "
+       "Replaces `clip` when given.", extra=_locomotion_extra)
+
 CROWD = Table({
     "model": string(None, doc="name of a [models.NAME] table", required=True),
     "count": number(1, integer=True, low=0, doc="number of characters"),
@@ -229,6 +248,7 @@ CROWD = Table({
     "time": dist(0.0, doc="start time on the clip (per character)", unit="s", example="{uniform = [0, 1]}"),
     "speed": dist(1.0, doc="playback rate (per character)", example="{normal = [1, 0.1], clip = [0.7, 1.3]}"),
     "mode": string("loop", doc="clock mode of layer 0", choices=LOOP_MODES),
+    "locomotion": LOCOMOTION,
     "tint": color_choice(None, doc="colour multiplier per character (default: the model's tint)"),
     "tint_jitter": number(0.0, doc="random brightness variation per character", low=0, high=1),
     "layers": LAYER,

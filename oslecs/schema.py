@@ -192,7 +192,7 @@ def vector(size, default=MISSING, *, doc="", unit="", example="", low=None, high
     return Key(f"list of {' or '.join(map(str, sizes))} numbers", check, default, doc, unit, example, required)
 
 
-def list_of(item: Key, *, default=MISSING, doc="", example="", min_length=0) -> Key:
+def list_of(item: Key, *, default=MISSING, doc="", unit="", example="", min_length=0) -> Key:
     def check(v, path, problems):
         if not isinstance(v, list):
             problems.append(Problem(path, f"expected a list, got {show(v)}"))
@@ -201,7 +201,7 @@ def list_of(item: Key, *, default=MISSING, doc="", example="", min_length=0) -> 
             problems.append(Problem(path, f"expected at least {min_length} items, got {len(v)}"))
         return [item.check(x, f"{path}[{i}]", problems) for i, x in enumerate(v)]
 
-    return Key(f"list of {item.type}", check, default, doc, item.unit, example)
+    return Key(f"list of {item.type}", check, default, doc, unit or item.unit, example)
 
 
 def one_of(*alternatives: Key, default=MISSING, doc="", unit="", example="", required=False) -> Key:

@@ -199,3 +199,23 @@ def test_reference_doc_is_up_to_date():
 
     doc = Path(__file__).resolve().parents[1] / "docs" / "scenes.md"
     assert doc.read_text() == reference(), "regenerate: python -m oslecs.scene_schema > docs/scenes.md"
+
+
+def test_locomotion_blends_synced_cycles_by_speed(tmp_path):
+    asset("gltf/khronos/Fox.glb")
+    text = FOX.replace('clip = {choice = ["Walk", "Run"], weights = [3, 1]}',
+                       'locomotion = {clips = ["Walk", "Run"], points = [1.0, 3.0], value = {uniform = [1, 3]}}')
+    run = build(read_scene(write(tmp_path, text), assets=ASSETS))
+    world, ids = run.world, run.groups[0].ids
+    w0, w1 = world.layer_state(ids, 0)["weight"], world.layer_state(ids, 1)["weight"]
+    np.testing.assert_allclose(w0 + w1, 1.0, atol=1e-6)
+    assert w0.min() < 0.5 < w0.max()
+    fox = run.groups[0].model
+    for _ in range(20):
+        world.step(1 / 30)
+    a = world.layer_state(ids, 0)["sample_time"] / fox.clips["Walk"].duration
+    b = world.layer_state(ids, 1)["sample_time"] / fox.clips["Run"].duration
+    np.testing.assert_allclose(a, b, atol=1e-9)
+    bad = FOX.replace('clip = {choice = ["Walk", "Run"], weights = [3, 1]}',
+                      'locomotion = {clips = ["Walk", "Run"], points = [3.0, 1.0]}')
+    assert "crowd[0].locomotion.points: expected increasing numbers" in problems(tmp_path, bad).report()
