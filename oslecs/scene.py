@@ -14,7 +14,7 @@ from .schema import Problem, validate
 from .scene_schema import SCENE
 
 PROCEDURAL = {"procedural:humanoid"}
-OUTPUT_KINDS = {".mp4": "mp4", ".gif": "gif", ".png": "png", "": "png"}
+OUTPUT_KINDS = {".mp4": "mp4", ".m4v": "mp4", ".gif": "gif", "": "png"}
 
 
 class SceneError(OslecsError, ValueError):
@@ -213,7 +213,7 @@ def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> Non
     out = data["output"]
     ext = Path(out["path"]).suffix.lower()
     if ext not in OUTPUT_KINDS:
-        problems.append(Problem("output.path", f"unknown output type {ext!r}; expected .mp4, .gif, .png or a folder"))
+        problems.append(Problem("output.path", f"unknown output type {ext!r}; expected .mp4, .gif or a folder name (PNG frames)"))
     w, h = out["resolution"]
     if w != int(w) or h != int(h) or w < 16 or h < 16:
         problems.append(Problem("output.resolution", f"expected whole numbers of pixels >= 16, got {[w, h]}"))

@@ -295,7 +295,7 @@ GROUND = Table({
 }, doc="The ground plane.")
 
 OUTPUT = Table({
-    "path": string("out.mp4", doc="output file: .mp4 (H.264), .gif, or a folder / .png pattern for PNG frames"),
+    "path": string("out.mp4", doc="output file: .mp4 (H.264), .gif, or a folder name without extension (PNG frames)"),
     "resolution": vector(2, [640.0, 360.0], doc="width and height in pixels", example="[1280, 720]"),
     "fps": number(30.0, doc="frames per second", low=1, high=240),
     "duration": number(5.0, doc="length of the run", unit="s", low=0),

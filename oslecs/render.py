@@ -1,0 +1,411 @@
+"""Offscreen rendering of a World's crowds (pyrender over EGL): skinned vertices streamed into shared GL buffers.
+
+Every model of a world is one batch: its posed positions and normals for all characters are
+copied each frame, straight from the world's ``(N, V, 3)`` arrays, into two vertex buffers that
+every primitive (material) of the model shares; each primitive is one pyrender primitive whose
+index buffer repeats its triangles for every character slot, so a model costs one draw call per
+material whatever the crowd size. Buffers are only re-created when a model's crowd outgrows
+their capacity; per-character colours (vertex colours times tints) are rewritten only for rows
+whose tint changed (rows move when characters are despawned).
+
+This module and :mod:`oslecs.render_gl` (the GL plumbing) are the only ones that import pyrender
+and OpenGL (``import oslecs`` does not); EGL is selected (``PYOPENGL_PLATFORM=egl`` unless already
+set): Mesa's llvmpipe on machines without a GPU, the GPU where there is one.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .camera import DEFAULT_LIGHTS, AmbientLight, Camera, DirectionalLight, PointLight
+from .errors import ApiError
+from .model import Model
+from .render_gl import (ContactBatch, FixedCamera, GLRenderer, ModelBatch, RenderFlags, capacity, decode_texture,
+                        make_platform, pyrender, release_platform)
+
+__all__ = ["Renderer", "Camera", "DirectionalLight", "PointLight", "AmbientLight", "DEFAULT_LIGHTS"]
+
+_BLOB_ALPHA = 0.55  # darkness of a contact shadow at its centre
+_SHADOWS = ("contact", "none", "directional")
+
+
+def _contacts(world, model, palette) -> tuple:
+    """Per character: ground centre ``(n, 2)``, disc radius ``(n,)``, darkness ``(n,)``, height ``(n,)``.
+
+    From the world positions of the joints that deform the mesh: the footprint is the spread of
+    the lowest quarter of them, the disc fades as the lowest joint lifts off the ground.
+    """
+    joints = world.joint_world_matrices(model)[:, :, :3, 3][:, palette].astype(np.float64)
+    y = joints[:, :, 1]
+    lo, hi = y.min(axis=1), y.max(axis=1)
+    height = np.maximum(hi - lo, 1e-6)
+    low = y <= (lo + 0.25 * height)[:, None]
+    x, z = joints[:, :, 0], joints[:, :, 2]
+    xmin, xmax = np.where(low, x, np.inf).min(axis=1), np.where(low, x, -np.inf).max(axis=1)
+    zmin, zmax = np.where(low, z, np.inf).min(axis=1), np.where(low, z, -np.inf).max(axis=1)
+    centre = np.stack([(xmin + xmax) / 2, (zmin + zmax) / 2], axis=1)
+    radius = 0.5 * np.maximum(xmax - xmin, zmax - zmin) + 0.18 * height
+    lift = np.maximum(lo, 0.0) - 0.1 * height
+    alpha = _BLOB_ALPHA * np.clip(1.0 - np.maximum(lift, 0.0) / (0.5 * height), 0.0, 1.0)
+    return centre, radius, alpha, height, joints
+
+
+def _light_pose(direction) -> np.ndarray:
+    z = -np.asarray(direction, np.float64)
+    z /= np.linalg.norm(z)
+    helper = np.eye(3)[int(np.argmin(np.abs(z)))]
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, np.cross(z, x), z
+    return pose
+
+
+def _unit(value, name, *, lo=0.0, hi=1.0, size=3) -> tuple:
+    v = np.asarray(value, dtype=np.float64).reshape(-1)
+    if v.shape != (size,) or not np.all(np.isfinite(v)) or np.any(v < lo) or np.any(v > hi):
+        raise ApiError(f"{name}: expected {size} numbers in [{lo}, {hi}], got {value!r}")
+    return tuple(float(x) for x in v)
+
+
+class Renderer:
+    """Render every character of a :class:`oslecs.World` into ``(height, width, 3) uint8`` frames.
+
+    >>> with Renderer(640, 360) as r:                                        # doctest: +SKIP
+    ...     frame = r.render(world, Camera((0, 2, 8), (0, 1, 0)))
+
+    Parameters
+    ----------
+    width, height : int
+        Frame size in pixels.
+    background : 3 floats in [0, 1]
+        Clear colour (sRGB).
+    msaa : int
+        Multisample count (0: off; pyrender's default 4x made llvmpipe frames 2-3x slower).
+    ground : bool
+        Draw a ground plane at y = 0 (world up is +Y).
+    ground_color : 3 floats in [0, 1]
+    ground_size : float or None
+        Side of the square ground centred at the origin; None sizes and centres it from the
+        crowd (quantised, so it stays put while the crowd moves).
+    shadows : "contact", "none" or "directional"
+        "contact": a soft dark disc under each character (cheap, streamed with the crowd);
+        "directional": pyrender's shadow map from the first directional light (a second pass
+        over every vertex).
+
+    Attributes
+    ----------
+    last_timings : dict
+        Of the last :meth:`render`, in milliseconds: ``upload_ms`` (vertex/colour/shadow
+        uploads and buffer rebuilds), ``draw_ms`` (GL drawing until finished), ``readback_ms``
+        (pixels to numpy), ``total_ms``; and ``rebuilt``, the number of models whose buffers
+        were (re)created.
+    """
+
+    def __init__(self, width: int, height: int, *, background=(0.72, 0.80, 0.88), msaa: int = 0, ground: bool = True,
+                 ground_color=(0.50, 0.49, 0.46), ground_size=None, shadows: str = "contact"):
+        for name, v in (("width", width), ("height", height)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 16384:
+                raise ApiError(f"{name}: expected a whole number of pixels in 1..16384, got {v!r}")
+        if isinstance(msaa, bool) or not isinstance(msaa, (int, np.integer)) or msaa not in (0, 2, 4, 8, 16):
+            raise ApiError(f"msaa: expected 0 (off), 2, 4, 8 or 16 samples, got {msaa!r}")
+        if shadows not in _SHADOWS:
+            raise ApiError(f"shadows: expected one of {', '.join(map(repr, _SHADOWS))}, got {shadows!r}")
+        if ground_size is not None and not (np.isfinite(ground_size) and ground_size > 0):
+            raise ApiError(f"ground_size: expected a positive length or None, got {ground_size!r}")
+        self.width, self.height = int(width), int(height)
+        self.shadows = shadows
+        self._ground_size = None if ground_size is None else float(ground_size)
+        self._platform = None
+        self._gl = None
+        self._batches = {}  # id(model) -> ModelBatch
+        self._materials = {}  # (id(material), textured) -> (material, pyrender material)
+        self._textures = {}  # id(texture) -> (texture, pyrender.Texture or None)
+        self._tints = {}  # id(model) -> (model, sorted entity ids (k,) int64, rgb (k, 3) float32)
+        self._contact = None
+        self._lights = None
+        self._light_nodes = []
+        self.last_timings = {}
+        self._platform = make_platform(self.width, self.height)
+        self._gl = GLRenderer(self.width, self.height, int(msaa))
+        self._scene = pyrender.Scene(bg_color=(*_unit(background, "background"), 1.0), ambient_light=(0.0, 0.0, 0.0))
+        self._camera = FixedCamera(yfov=1.0)
+        self._camera_node = self._scene.add(self._camera)
+        self._ground_node = None
+        if ground:
+            quad = pyrender.Primitive(
+                positions=np.array([[-1, 0, -1], [1, 0, -1], [1, 0, 1], [-1, 0, 1]], np.float32),
+                normals=np.tile(np.array([0, 1, 0], np.float32), (4, 1)), indices=np.array([[0, 2, 1], [0, 3, 2]]),
+                material=pyrender.MetallicRoughnessMaterial(
+                    baseColorFactor=(*_unit(ground_color, "ground_color"), 1.0), metallicFactor=0.0,
+                    roughnessFactor=1.0, doubleSided=True))
+            self._ground_color = np.asarray(_unit(ground_color, "ground_color"))
+            self._ground = quad
+            self._ground_node = self._scene.add(pyrender.Mesh([quad]))
+
+    # -- lifetime ----------------------------------------------------------------------------
+    def close(self) -> None:
+        """Free every GL resource and the context (idempotent)."""
+        if self._platform is None:
+            return
+        try:
+            self._platform.make_current()
+            for batch in self._batches.values():
+                batch.release()
+            if self._contact is not None:
+                self._contact.release()
+            self._gl.delete()
+        finally:
+            self._batches, self._contact, self._gl = {}, None, None
+            platform, self._platform = self._platform, None
+            release_platform(platform)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # -- tints -------------------------------------------------------------------------------
+    def set_tint(self, model: Model, entity_ids, rgb) -> None:
+        """Multiply the colour of characters ``entity_ids`` of ``model`` by ``rgb (n, 3)`` (or one (3,)).
+
+        Tints follow entity ids (rows move when characters are despawned); 1 is no tint. Only
+        the colour rows that change are re-uploaded at the next :meth:`render`.
+        """
+        if not isinstance(model, Model):
+            raise ApiError(f"set_tint: expected an oslecs.Model, got {type(model).__name__}")
+        ids = np.asarray(entity_ids)
+        if ids.dtype.kind not in "iu":
+            raise ApiError(f"set_tint: entity ids must be integers, got dtype {ids.dtype}")
+        ids = ids.astype(np.int64).reshape(-1)
+        values = np.asarray(rgb, dtype=np.float64)
+        if values.shape == (3,):
+            values = np.broadcast_to(values, (len(ids), 3))
+        if values.shape != (len(ids), 3) or not np.all(np.isfinite(values)) or np.any(values < 0):
+            raise ApiError(f"set_tint: expected rgb of shape (3,) or ({len(ids)}, 3), finite and >= 0, "
+                           f"got shape {np.shape(rgb)}")
+        _, keys, old = self._tints.get(id(model), (model, np.zeros(0, np.int64), np.zeros((0, 3), np.float32)))
+        keys, first = np.unique(np.concatenate([ids[::-1], keys]), return_index=True)  # the newest value wins
+        vals = np.concatenate([values[::-1].astype(np.float32), old])[first]
+        self._tints[id(model)] = (model, keys, vals)
+
+    def clear_tint(self, model: Model | None = None) -> None:
+        """Remove the tints of ``model`` (of every model when None)."""
+        if model is None:
+            self._tints.clear()
+        else:
+            self._tints.pop(id(model), None)
+
+    def _row_tints(self, model: Model, ids: np.ndarray) -> np.ndarray:
+        out = np.ones((len(ids), 3), np.float32)
+        entry = self._tints.get(id(model))
+        if entry is not None and len(entry[1]):
+            _, keys, vals = entry
+            pos = np.minimum(np.searchsorted(keys, ids), len(keys) - 1)
+            hit = keys[pos] == ids
+            out[hit] = vals[pos[hit]]
+        return out
+
+    # -- materials ---------------------------------------------------------------------------
+    def _texture(self, texture):
+        entry = self._textures.get(id(texture))
+        if entry is None:
+            entry = (texture, decode_texture(texture))
+            self._textures[id(texture)] = entry
+        return entry[1]
+
+    def _material(self, material, textured: bool):
+        key = (id(material), textured)
+        entry = self._materials.get(key)
+        if entry is None:
+            base = (1.0, 1.0, 1.0, 1.0) if material is None else tuple(float(c) for c in material.base_color)
+            tex = self._texture(material.texture) if textured else None
+            pm = pyrender.MetallicRoughnessMaterial(
+                baseColorFactor=(*base[:3], 1.0), baseColorTexture=tex, metallicFactor=0.0, roughnessFactor=0.7,
+                alphaMode="OPAQUE", doubleSided=bool(material is not None and material.double_sided))
+            entry = (material, pm)
+            self._materials[key] = entry
+        return entry[1]
+
+    # -- rendering ---------------------------------------------------------------------------
+    def invalidate(self) -> None:
+        """Drop every model's GL buffers, so the next :meth:`render` rebuilds them (for measurements)."""
+        if self._platform is None:
+            return
+        self._platform.make_current()
+        for batch in self._batches.values():
+            self._scene.remove_node(batch.node)
+            batch.release()
+        self._batches = {}
+
+    def render(self, world, camera: Camera, lights=None) -> np.ndarray:
+        """The frame of ``world`` seen by ``camera``: ``(height, width, 3) uint8``, row 0 at the top.
+
+        ``lights``: a sequence of :class:`DirectionalLight`, :class:`PointLight` and
+        :class:`AmbientLight` (at most 4 of each kind); None is :data:`DEFAULT_LIGHTS`.
+        The same world state gives the same frame, bit for bit, on the same machine.
+        """
+        if self._platform is None:
+            raise ApiError("render: this Renderer has been closed")
+        if not isinstance(camera, Camera):
+            raise ApiError(f"render: expected an oslecs.camera.Camera, got {type(camera).__name__}")
+        t0 = time.perf_counter()
+        self._platform.make_current()
+        self._set_lights(lights)
+        self._camera.matrix = camera.projection_matrix(self.width / self.height)
+        self._camera.znear, self._camera.zfar = float(camera.znear), float(camera.zfar)
+        self._scene.set_pose(self._camera_node, np.linalg.inv(camera.view_matrix()))
+        rebuilt = 0
+        live = set()
+        feet, bounds, heights = [], [], []
+        want_feet = self.shadows != "none" or (self._ground_node is not None and self._ground_size is None)
+        for model in world.models:
+            n = world.count(model)
+            batch = self._batches.get(id(model))
+            if batch is not None and batch.model is not model:
+                self._drop(id(model))
+                batch = None
+            if n == 0 and batch is None:
+                continue
+            if batch is None or n > batch.capacity:
+                if batch is not None:
+                    self._drop(id(model))
+                batch = ModelBatch(model, capacity(n), self._material)
+                if batch.mesh is not None:
+                    batch.node = self._scene.add(batch.mesh)
+                self._batches[id(model)] = batch
+                rebuilt += 1
+            live.add(id(model))
+            batch.stream(world)
+            if n:
+                batch.update_colors(self._row_tints(model, world.ids(model)))
+                if want_feet and len(batch.palette):
+                    centre, radius, alpha, height, joints = _contacts(world, model, batch.palette)
+                    feet.append((centre, radius, alpha))
+                    heights.append(float(np.median(height)))
+                    lo, hi = joints.min(axis=(0, 1)), joints.max(axis=(0, 1))
+                    pad = 0.3 * float(height.max())
+                    bounds.append((lo - pad, hi + pad))
+                    batch.set_bounds(lo - pad, hi + pad)
+        for key in set(self._batches) - live:
+            self._drop(key)
+        self._place_ground(bounds, heights)
+        self._stream_contacts(feet)
+        flags = RenderFlags.OFFSCREEN
+        if self.shadows == "directional":
+            flags |= RenderFlags.SHADOWS_DIRECTIONAL
+        t1 = time.perf_counter()
+        frame = self._gl.render(self._scene, flags)
+        t2 = time.perf_counter()
+        self.last_timings = {"upload_ms": 1e3 * (t1 - t0), "draw_ms": 1e3 * (self._gl.draw_done - t1),
+                             "readback_ms": 1e3 * (t2 - self._gl.draw_done), "total_ms": 1e3 * (t2 - t0),
+                             "rebuilt": rebuilt}
+        return frame
+
+    def _drop(self, key) -> None:
+        batch = self._batches.pop(key)
+        if batch.node is not None:
+            self._scene.remove_node(batch.node)
+        batch.release()
+
+    def _set_lights(self, lights) -> None:
+        lights = DEFAULT_LIGHTS if lights is None else tuple(lights)
+        if lights == self._lights:
+            return
+        kinds = (DirectionalLight, PointLight, AmbientLight)
+        for light in lights:
+            if not isinstance(light, kinds):
+                raise ApiError(f"lights: expected DirectionalLight, PointLight or AmbientLight, got {light!r}")
+        for kind in kinds[:2]:
+            if sum(isinstance(light, kind) for light in lights) > 4:
+                raise ApiError(f"lights: at most 4 of kind {kind.__name__}")
+        for node in self._light_nodes:
+            self._scene.remove_node(node)
+        self._light_nodes = []
+        ambient = np.zeros(3)
+        for light in lights:
+            if isinstance(light, AmbientLight):
+                ambient += np.asarray(light.color) * float(light.intensity)
+            elif isinstance(light, DirectionalLight):
+                node = self._scene.add(pyrender.DirectionalLight(color=light.color, intensity=float(light.intensity)),
+                                       pose=_light_pose(light.direction))
+                self._light_nodes.append(node)
+            else:
+                pose = np.eye(4)
+                pose[:3, 3] = light.position
+                node = self._scene.add(pyrender.PointLight(color=light.color, intensity=float(light.intensity)),
+                                       pose=pose)
+                self._light_nodes.append(node)
+        self._scene.ambient_light = ambient
+        self._lights = lights
+        if self._ground_node is not None:
+            self._light_ground(lights, ambient)
+
+    def _light_ground(self, lights, ambient) -> None:
+        """Draw the ground unlit with its Lambert + ambient colour unless point lights or shadow maps
+        make its shading vary: the full PBR shader on a plane filling half the frame costs llvmpipe
+        tens of milliseconds."""
+        ground = self._ground
+        ground.flat = self.shadows != "directional" and not any(isinstance(x, PointLight) for x in lights)
+        if not ground.flat:
+            ground.material.baseColorFactor = (*self._ground_color, 1.0)
+            return
+        linear = self._ground_color * ambient
+        for light in lights:
+            if isinstance(light, DirectionalLight):
+                d = np.asarray(light.direction) / np.linalg.norm(light.direction)
+                nl = max(-d[1], 0.001)
+                linear = linear + self._ground_color * 0.96 * 0.96 / np.pi * nl * float(light.intensity) * np.asarray(
+                    light.color)
+        ground.material.baseColorFactor = (*np.clip(linear, 0, 1) ** (1 / 2.2), 1.0)
+
+    def _place_ground(self, bounds, heights) -> None:
+        if self._ground_node is None:
+            return
+        if self._ground_size is not None:
+            half, cx, cz = self._ground_size / 2, 0.0, 0.0
+        else:
+            h = max(heights) if heights else 1.0
+            if bounds:
+                lo = np.min([b[0] for b in bounds], axis=0)
+                hi = np.max([b[1] for b in bounds], axis=0)
+                ext = 0.5 * max(hi[0] - lo[0], hi[2] - lo[2])
+                cx, cz = 0.5 * (lo[0] + hi[0]), 0.5 * (lo[2] + hi[2])
+            else:
+                ext, cx, cz = 0.0, 0.0, 0.0
+            # Powers of two and a coarse grid: the ground stays put while the crowd moves about.
+            half = 2.0 ** np.ceil(np.log2(ext + 30.0 * h))
+            step = half / 8
+            cx, cz = step * np.round(cx / step), step * np.round(cz / step)
+        pose = np.diag([half, 1.0, half, 1.0])
+        pose[0, 3], pose[2, 3] = cx, cz
+        self._scene.set_pose(self._ground_node, pose)
+
+    def _stream_contacts(self, feet) -> None:
+        if self.shadows != "contact" or self._ground_node is None:
+            if self._contact is not None:
+                self._contact.mesh.is_visible = False
+            return
+        m = sum(len(f[0]) for f in feet)
+        if self._contact is None or m > self._contact.capacity:
+            if self._contact is not None:
+                self._scene.remove_node(self._contact.node)
+                self._contact.release()
+            self._contact = ContactBatch(capacity(m))
+            self._contact.node = self._scene.add(self._contact.mesh)
+        if m:
+            centre, radius, alpha = (np.concatenate(parts) for parts in zip(*feet))
+        else:
+            centre, radius, alpha = np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+        self._contact.stream(centre, radius, alpha)
+
+

@@ -1,0 +1,293 @@
+"""Frame writers (H.264 MP4, PNG sequence, GIF) that only ever leave complete output behind.
+
+Every writer works on a temporary beside its output (``.NAME.partial-XXXX``) and moves it into
+place in :meth:`FrameWriter.close`; leaving a ``with`` block by an exception (KeyboardInterrupt
+included) or calling :meth:`FrameWriter.abort` removes the temporary, and whatever was at the
+output path before stays untouched. Frames are ``(height, width, 3) uint8`` RGB arrays, row 0 at
+the top, all of one size; :func:`open_writer` picks a writer by the output's extension.
+
+No GL here: frames usually come from :class:`oslecs.render.Renderer`.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ApiError
+
+__all__ = ["FrameWriter", "Mp4Writer", "PngSequenceWriter", "GifWriter", "open_writer"]
+
+
+class FrameWriter:
+    """Base of the writers: validation, the temporary and the final move.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Output file (or folder, for a PNG sequence); its parent folder must exist.
+    fps : float
+        Frames per second, > 0.
+    size : (width, height), optional
+        Expected frame size; by default the first frame's.
+    """
+
+    suffix = ""
+    is_folder = False
+
+    def __init__(self, path, *, fps: float = 30.0, size=None):
+        self.path = Path(os.fspath(path))
+        try:
+            self.fps = float(fps)
+        except (TypeError, ValueError):
+            raise ApiError(f"fps: expected a number of frames per second, got {fps!r}") from None
+        if not np.isfinite(self.fps) or self.fps <= 0:
+            raise ApiError(f"fps: expected a positive number of frames per second, got {fps!r}")
+        if not self.path.parent.is_dir():
+            raise ApiError(f"{self.path}: the folder {self.path.parent} does not exist")
+        if self.path.exists() and self.path.is_dir() != self.is_folder:
+            kind = "a folder" if self.path.is_dir() else "a file"
+            raise ApiError(f"{self.path}: is {kind}; a {type(self).__name__} writes "
+                           f"{'a folder of PNG files' if self.is_folder else 'one file'} there")
+        self._shape = None
+        if size is not None:
+            w, h = (int(x) for x in size)
+            if w < 1 or h < 1:
+                raise ApiError(f"size: expected a positive (width, height), got {size!r}")
+            self._check_size(w, h)
+            self._shape = (h, w, 3)
+        self.frames_written = 0
+        self._temp = self.path.parent / f".{self.path.name}.partial-{uuid.uuid4().hex[:8]}{self.suffix}"
+        self._open = False
+        self._done = False
+
+    # -- the interface -----------------------------------------------------------------------
+    def write(self, frame) -> None:
+        """Append one ``(height, width, 3) uint8`` frame."""
+        if self._done:
+            raise ApiError(f"{self.path}: the writer is closed")
+        frame = np.asarray(frame)
+        if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+            raise ApiError(f"{self.path}: frame {self.frames_written}: expected a (height, width, 3) uint8 RGB array, "
+                           f"got shape {frame.shape} and dtype {frame.dtype}")
+        if self._shape is None:
+            self._check_size(frame.shape[1], frame.shape[0])
+            self._shape = frame.shape
+        elif frame.shape != self._shape:
+            raise ApiError(f"{self.path}: frame {self.frames_written} is {frame.shape[1]}x{frame.shape[0]}, "
+                           f"the video is {self._shape[1]}x{self._shape[0]}: every frame must have one size")
+        if not self._open:
+            self._start()
+            self._open = True
+        self._write(np.ascontiguousarray(frame))
+        self.frames_written += 1
+
+    def close(self) -> None:
+        """Finish the output and move it into place (replacing what was there); idempotent."""
+        if self._done:
+            return
+        if self.frames_written == 0:
+            self.abort()
+            raise ApiError(f"{self.path}: no frames were written; nothing was saved")
+        try:
+            self._finish()
+        except BaseException:
+            self.abort()
+            raise
+        self._done = True
+        self._move_into_place()
+
+    def abort(self) -> None:
+        """Stop and remove the temporary; the output path keeps what it had."""
+        if self._done:
+            return
+        self._done = True
+        try:
+            if self._open:
+                self._cancel()
+        finally:
+            _remove(self._temp)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+
+    def __del__(self):
+        try:
+            self.abort()
+        except Exception:
+            pass
+
+    # -- for subclasses ----------------------------------------------------------------------
+    def _check_size(self, width: int, height: int) -> None:
+        pass
+
+    def _start(self) -> None:
+        raise NotImplementedError
+
+    def _write(self, frame: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _finish(self) -> None:
+        raise NotImplementedError
+
+    def _cancel(self) -> None:
+        self._finish()
+
+    def _move_into_place(self) -> None:
+        if self.is_folder and self.path.is_dir():
+            old = self.path.parent / f".{self.path.name}.old-{uuid.uuid4().hex[:8]}"
+            os.replace(self.path, old)
+            os.replace(self._temp, self.path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(self._temp, self.path)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path, ignore_errors=True)
+    elif path.exists():
+        path.unlink()
+
+
+class Mp4Writer(FrameWriter):
+    """H.264 (libx264, yuv420p) MP4, piped to the ffmpeg that imageio-ffmpeg ships.
+
+    Frames are never resized (no macro-block padding); yuv420p needs an even width and height,
+    so odd sizes are an error. ``crf`` is x264's constant rate factor (0 lossless .. 51 worst).
+    """
+
+    suffix = ".mp4"
+
+    def __init__(self, path, *, fps: float = 30.0, size=None, crf: int = 18, preset: str = "veryfast"):
+        if not 0 <= int(crf) <= 51:
+            raise ApiError(f"crf: expected 0..51, got {crf!r}")
+        self.crf, self.preset = int(crf), str(preset)
+        self._proc = None
+        self._log = None
+        super().__init__(path, fps=fps, size=size)
+
+    def _check_size(self, width, height):
+        if width % 2 or height % 2:
+            raise ApiError(f"{self.path}: H.264 (yuv420p) needs an even width and height, got {width}x{height}; "
+                           f"render at {width + width % 2}x{height + height % 2} (or crop), or write PNG/GIF")
+
+    def _start(self):
+        import subprocess
+        import tempfile
+
+        import imageio_ffmpeg
+
+        h, w = self._shape[:2]
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-nostdin", "-loglevel", "error",
+               "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", repr(self.fps), "-i", "-",
+               "-an", "-c:v", "libx264", "-preset", self.preset, "-crf", str(self.crf), "-pix_fmt", "yuv420p",
+               "-f", "mp4", str(self._temp)]
+        self._log = tempfile.TemporaryFile()
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log)
+
+    def _write(self, frame):
+        try:
+            self._proc.stdin.write(frame.data)
+        except BrokenPipeError:
+            raise OSError(f"{self.path}: ffmpeg stopped: {self._stderr()}") from None
+
+    def _stderr(self) -> str:
+        self._proc.wait()
+        self._log.seek(0)
+        return self._log.read().decode(errors="replace").strip()
+
+    def _finish(self):
+        proc = self._proc
+        try:
+            proc.stdin.close()
+            if proc.wait() != 0:
+                raise OSError(f"{self.path}: ffmpeg failed (exit {proc.returncode}): {self._stderr()}")
+        finally:
+            self._log.close()
+
+    def _cancel(self):
+        proc = self._proc
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        proc.stdin.close()
+        self._log.close()
+
+
+class PngSequenceWriter(FrameWriter):
+    """A folder of ``frame_00000.png``, ``frame_00001.png``, ... (``compress_level`` 0..9, zlib)."""
+
+    is_folder = True
+
+    def __init__(self, path, *, fps: float = 30.0, size=None, compress_level: int = 1):
+        if int(compress_level) not in range(10):
+            raise ApiError(f"compress_level: expected 0..9, got {compress_level!r}")
+        self.compress_level = int(compress_level)
+        super().__init__(path, fps=fps, size=size)
+
+    def _start(self):
+        self._temp.mkdir()
+
+    def _write(self, frame):
+        from PIL import Image
+
+        Image.fromarray(frame).save(self._temp / f"frame_{self.frames_written:05d}.png",
+                                    compress_level=self.compress_level)
+
+    def _finish(self):
+        pass
+
+    def _cancel(self):
+        pass
+
+
+class GifWriter(FrameWriter):
+    """An animated, looping GIF (frames are kept in memory and encoded by Pillow on close)."""
+
+    suffix = ".gif"
+
+    def __init__(self, path, *, fps: float = 15.0, size=None, loop: int = 0):
+        self.loop = int(loop)
+        self._frames = []
+        super().__init__(path, fps=fps, size=size)
+
+    def _start(self):
+        self._frames = []
+
+    def _write(self, frame):
+        self._frames.append(frame.copy())
+
+    def _finish(self):
+        from PIL import Image
+
+        images = [Image.fromarray(f) for f in self._frames]
+        images[0].save(self._temp, format="GIF", save_all=True, append_images=images[1:],
+                       duration=round(1000.0 / self.fps), loop=self.loop, optimize=False)
+        self._frames = []
+
+    def _cancel(self):
+        self._frames = []
+
+
+_WRITERS = {".mp4": Mp4Writer, ".m4v": Mp4Writer, ".gif": GifWriter, "": PngSequenceWriter}
+
+
+def open_writer(path, *, fps: float = 30.0, **options) -> FrameWriter:
+    """The writer for ``path`` by extension: ``.mp4`` (H.264), ``.gif``, or no extension (a PNG folder)."""
+    suffix = Path(os.fspath(path)).suffix.lower()
+    kind = _WRITERS.get(suffix)
+    if kind is None:
+        raise ApiError(f"{path}: unknown video extension {suffix!r}; use .mp4, .gif or a folder name (PNG frames)")
+    return kind(path, fps=fps, **options)
