@@ -4,6 +4,7 @@ from .errors import ApiError, FormatError, FormatWarning, OslecsError
 from .formats import load
 from .evaluate import Pose, evaluate
 from .model import Clip, Material, Model, Primitive, Skeleton, SkinnedMesh, Texture
+from .humanoid import humanoid
 from .layers import blend1d
 from .masks import JointMask
 from .world import World
@@ -12,5 +13,5 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ApiError", "Clip", "FormatError", "FormatWarning", "Material", "Model", "OslecsError", "Primitive", "Skeleton",
-    "SkinnedMesh", "Texture", "World", "Pose", "evaluate", "load", "JointMask", "blend1d",
+    "SkinnedMesh", "Texture", "World", "Pose", "evaluate", "load", "JointMask", "blend1d", "humanoid",
 ]

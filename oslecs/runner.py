@@ -282,7 +282,7 @@ def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=Fal
             finally:
                 if bar is not None:
                     bar.close()
-    summary = {k: float(np.mean(v) * 1e3) if v else 0.0 for k, v in timings.items()}
+    summary = {k: float(np.median(v) * 1e3) if v else 0.0 for k, v in timings.items()}  # median: warm-up aside
     summary.update(frames=len(rng), build_ms=build_ms, output=str(path),
                    characters=run.world.count(), total_s=float(sum(map(sum, timings.values()))) + build_ms / 1e3)
     return summary
