@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up oslecs (system libraries, .venv, Python packages) if needed, then run a job.
-#   bash run.sh demo    set up, then run the main job
+#   bash run.sh demo    set up, then render the demo scene to demo.mp4 (extra arguments go to oslecs run)
 #   bash run.sh test    set up, then run the whole test suite (extra arguments go to pytest)
 #   bash run.sh setup   set up only
 set -euo pipefail
@@ -39,14 +39,7 @@ fi
 
 case "$job" in
   setup) ;;
-  demo)
-    fox="../shared/assets/gltf/khronos/Fox.glb"
-    if [ -f "$fox" ]; then
-      .venv/bin/oslecs info --brief "$fox"
-    else
-      .venv/bin/oslecs --help
-    fi
-    ;;
+  demo) exec .venv/bin/oslecs run scenes/demo.toml --out demo.mp4 "$@" ;;
   test) exec .venv/bin/python -m pytest "$@" ;;
   *) echo "usage: bash run.sh [demo|test|setup] [pytest arguments]" >&2; exit 2 ;;
 esac

@@ -64,11 +64,13 @@ _PARENTS = ("", "Hips", "Spine", "Spine1", "Spine2", "Neck", "Head",
 REGION_COLORS = {
     "skin": (0.86, 0.67, 0.53, 1.0),
     "hair": (0.23, 0.15, 0.09, 1.0),
-    "shirt": (0.26, 0.45, 0.74, 1.0),
-    "trousers": (0.22, 0.24, 0.31, 1.0),
+    "shirt": (0.62, 0.7, 0.84, 1.0),  # light, so per-character tints show their hue
+    "trousers": (0.3, 0.32, 0.4, 1.0),
     "shoes": (0.13, 0.11, 0.10, 1.0),
 }
 _REGIONS = tuple(REGION_COLORS)
+#: Regions whose colour per-character tints change (clothes, not skin or hair).
+_TINTED = ("shirt", "trousers", "shoes")
 
 #: Named builds: a girth factor applied to every radius of the mesh (the skeleton is unchanged).
 BUILDS = {"slim": 0.88, "average": 1.0, "sturdy": 1.12, "heavy": 1.25}
@@ -367,7 +369,8 @@ def _assemble(parts):
         order.append(used)
         prims.append(Primitive(name=f"humanoid/{region}", vertex_start=start, vertex_count=len(used),
                                triangles=local.reshape(-1, 3),
-                               material=Material(name=region, base_color=(1.0, 1.0, 1.0, 1.0))))
+                               material=Material(name=region, base_color=(1.0, 1.0, 1.0, 1.0),
+                                                 tinted=region in _TINTED)))
         start += len(used)
     order = np.concatenate(order)
     colors = np.concatenate([np.tile(REGION_COLORS[r], (p.vertex_count, 1)) for r, p in zip(_REGIONS, prims)])

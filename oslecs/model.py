@@ -321,6 +321,7 @@ class Material:
     base_color: tuple = (1.0, 1.0, 1.0, 1.0)
     texture: Texture | None = None
     double_sided: bool = False
+    tinted: bool = True  # per-character tints multiply this material's colour (False: skin, hair, ...)
 
 
 @dataclass(frozen=True, eq=False)

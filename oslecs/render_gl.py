@@ -252,6 +252,11 @@ class ModelBatch:
         self.base_color = (np.ones((v, 4), np.float32) if mesh.colors is None
                            else np.ascontiguousarray(mesh.colors, dtype=np.float32))
         self.row_tint = np.full((capacity, 3), np.nan, np.float32)  # tint the colour buffer holds per row
+        # 1 where per-character tints apply, 0 on untinted materials (Material.tinted = False)
+        self.tint_weight = np.ones((v, 1), np.float32)
+        for p in mesh.primitives:
+            if p.material is not None and not p.material.tinted:
+                self.tint_weight[p.vertex_start:p.vertex_start + p.vertex_count] = 0.0
         attrs = [(self.vbo_pos, 3), (self.vbo_nrm, 3)]
         self.vbo_uv = None
         self.buffers = [self.vbo_pos, self.vbo_nrm, self.vbo_col]
@@ -302,6 +307,7 @@ class ModelBatch:
         lo, hi = int(changed[0]), int(changed[-1]) + 1
         tint = np.ones((hi - lo, 1, 4), np.float32)
         tint[:, 0, :3] = rows_tint[lo:hi]
+        tint = 1.0 + self.tint_weight[None] * (tint - 1.0)  # (rows, V, 4)
         _write(self.vbo_col, self.base_color[None] * tint, lo * self.num_vertices * 4 * _F32)
         self.row_tint[lo:hi] = rows_tint[lo:hi]
 

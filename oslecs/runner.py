@@ -59,6 +59,8 @@ class Group:
     ids: np.ndarray
     spec: dict
     seed: int
+    velocity: np.ndarray | None = None  # (n,) m/s at playback speed 1, or None
+    direction: np.ndarray | None = None  # (n, 3) unit heading on the ground
 
 
 @dataclass
@@ -72,6 +74,19 @@ class Run:
     tints: dict = field(default_factory=dict)  # model -> (ids, (n, 3) rgb)
     centre: np.ndarray = None
     extent: float = 1.0
+
+    def travel(self, dt: float) -> None:
+        """Move travelling characters forward along their facing (in-place cycles walk over the ground)."""
+        for g in self.groups:
+            if g.velocity is None:
+                continue
+            world = self.world
+            alive = world._entity_table[g.ids] >= 0
+            rows = world._entity_row[g.ids[alive]]
+            place = world.table(g.model).columns["placement"]
+            forward = g.direction[alive]
+            speed = world.table(g.model).columns["layer_speed"][rows, 0]
+            place[rows, :3, 3] += (forward * (g.velocity[alive] * speed * dt)[:, None]).astype(np.float32)
 
     def fire_actions(self, now: float) -> None:
         """Start every action whose time has come (they start between frames)."""
@@ -162,7 +177,9 @@ def build(scene: Scene, effect_kinds=None) -> Run:
             rgb = rgb * (1.0 + g["tint_jitter"] * (2 * uniform01(seed, "tint_jitter", keys) - 1))[:, None]
         prev_ids, prev_rgb = tints.get(model, (np.zeros(0, np.int64), np.zeros((0, 3))))
         tints[model] = (np.concatenate([prev_ids, ids]), np.concatenate([prev_rgb, np.clip(rgb, 0, 1)]))
-        groups.append(Group(model, ids, g, seed))
+        velocity = draw(g["travel"], seed, "travel", keys)
+        direction = np.stack([np.sin(head), np.zeros(n), np.cos(head)], axis=1)
+        groups.append(Group(model, ids, g, seed, velocity if np.any(velocity != 0) else None, direction))
     events.sort(key=lambda e: e[0])
     pos = np.concatenate(all_pos) if all_pos else np.zeros((0, 3))
     centre = pos.mean(axis=0) if len(pos) else np.zeros(3)
@@ -266,6 +283,8 @@ def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=Fal
                     t0 = _time.perf_counter()
                     now = f * dt
                     run.fire_actions(now)
+                    if f:
+                        run.travel(dt)
                     run.world.step(dt if f else 0.0)
                     t1 = _time.perf_counter()
                     if f < rng.start:

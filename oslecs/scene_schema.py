@@ -249,6 +249,8 @@ CROWD = Table({
     "speed": dist(1.0, doc="playback rate (per character)", example="{normal = [1, 0.1], clip = [0.7, 1.3]}"),
     "mode": string("loop", doc="clock mode of layer 0", choices=LOOP_MODES),
     "locomotion": LOCOMOTION,
+    "travel": dist(0.0, doc="forward speed along the facing at playback speed 1 (scaled by each character's "
+                            "speed); in-place cycles then walk over the ground", unit="m/s", example="1.13"),
     "tint": color_choice(None, doc="colour multiplier per character (default: the model's tint)"),
     "tint_jitter": number(0.0, doc="random brightness variation per character", low=0, high=1),
     "layers": LAYER,
