@@ -1,0 +1,140 @@
+"""``oslecs run``: video output, frame ranges, determinism, interruption, exit statuses; every scene validates."""
+
+import textwrap
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from oslecs.cli import main
+from tests.shared import ASSETS
+from tests.test_video import read_mp4
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
+
+SMALL = """
+[scene]
+seed = 5
+
+[models.person]
+path = "procedural:humanoid"
+
+[[crowd]]
+model = "person"
+count = 4
+clip = "walk"
+time = {uniform = [0, 1]}
+travel = 1.1
+placement = {kind = "line", start = [-1.5, 0, 0], end = [1.5, 0, 0]}
+tint = {choice = [[1, 0.5, 0.5], [0.5, 1, 0.5]]}
+
+[[crowd.effects]]
+kind = "sway"
+amplitude = {uniform = [2, 6]}
+
+[[crowd.actions]]
+clip = "wave"
+fraction = 0.5
+at = 0.1
+mask = "clip"
+
+[camera]
+position = [0, 2.0, 6]
+target = [0, 0.9, 0]
+
+[output]
+path = "small.mp4"
+resolution = [96, 64]
+fps = 10
+duration = 1.2
+"""
+
+
+def scene(tmp_path, text=SMALL, name="small.toml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_mp4_has_the_frames_size_and_motion(tmp_path):
+    out = tmp_path / "a.mp4"
+    assert main(["run", str(scene(tmp_path)), "--out", str(out), "--quiet"]) == 0
+    size, fps, frames = read_mp4(out)
+    frames = np.stack(frames)
+    assert frames.shape == (12, 64, 96, 3) and fps == 10
+    assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).mean() > 0.5  # the crowd moved
+
+
+def test_two_runs_give_identical_frames_and_frame_ranges_match(tmp_path):
+    path = scene(tmp_path)
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    for out, extra in ((a, []), (b, []), (c, ["--frames", "5:9"])):
+        assert main(["run", str(path), "--out", str(out), "--quiet", *extra]) == 0
+    fa = sorted(a.glob("*.png"))
+    fb = sorted(b.glob("*.png"))
+    fc = sorted(c.glob("*.png"))
+    assert len(fa) == len(fb) == 12 and len(fc) == 4
+    for x, y in zip(fa, fb):
+        np.testing.assert_array_equal(iio.imread(x), iio.imread(y))
+    for k, z in enumerate(fc):
+        np.testing.assert_array_equal(iio.imread(fa[5 + k]), iio.imread(z))
+
+
+def test_resolution_override_and_gif(tmp_path):
+    out = tmp_path / "a.gif"
+    assert main(["run", str(scene(tmp_path)), "--out", str(out), "--resolution", "64x48", "--frames", "0:3",
+                 "--quiet"]) == 0
+    frames = np.stack(list(iio.imiter(out)))
+    assert frames.shape[:3] == (3, 48, 64)
+
+
+def test_interrupted_run_leaves_no_output(tmp_path, monkeypatch, capsys):
+    from oslecs import render
+
+    calls = {"n": 0}
+    original = render.Renderer.render
+
+    def interrupt(self, *args, **kw):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return original(self, *args, **kw)
+
+    monkeypatch.setattr(render.Renderer, "render", interrupt)
+    out = tmp_path / "never.mp4"
+    assert main(["run", str(scene(tmp_path)), "--out", str(out), "--quiet"]) == 130
+    assert not out.exists() and list(tmp_path.iterdir()) == [tmp_path / "small.toml"]
+    assert "interrupted" in capsys.readouterr().err
+
+
+def test_user_errors_exit_2_in_one_line(tmp_path, capsys):
+    bad = scene(tmp_path, SMALL.replace('clip = "walk"', 'clip = "wlak"'), name="bad.toml")
+    assert main(["run", str(bad), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "crowd[0].clip: model 'person' has no clip 'wlak'; did you mean \"walk\"?" in err[0]
+    assert "(line 11)" in err[0]
+    assert main(["run", str(scene(tmp_path)), "--frames", "9:3"]) == 2
+    assert "--frames" in capsys.readouterr().err
+    assert main(["validate", str(bad)]) == 2
+    assert main(["validate", str(scene(tmp_path))]) == 0
+    assert "ok: 1 crowd group(s), 4 characters" in capsys.readouterr().out
+
+
+def test_internal_error_exits_1(tmp_path, monkeypatch, capsys):
+    from oslecs import runner
+
+    def boom(*a, **k):
+        raise RuntimeError("kaput")
+
+    monkeypatch.setattr(runner, "build", boom)
+    assert main(["run", str(scene(tmp_path)), "--quiet"]) == 1
+    assert "internal error: RuntimeError: kaput" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("path", sorted(SCENES.glob("*.toml")), ids=lambda p: p.name)
+def test_every_shipped_scene_validates(path, capsys):
+    text = path.read_text()
+    if "procedural:" not in text and not ASSETS.is_dir():
+        pytest.skip(f"{path.name} uses the shared assets, not found under {ASSETS}")
+    assert main(["validate", str(path), "--assets", str(ASSETS)]) == 0, capsys.readouterr().err
