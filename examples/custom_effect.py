@@ -1,7 +1,9 @@
 """A user-defined effect, registered by name: breathing (a slow scale pulse of the chest).
 
 Run from the repository root: ``.venv/bin/python examples/custom_effect.py``. It uses the shared
-CesiumMan.glb when ``../shared/assets`` is there, else a small procedural humanoid.
+CesiumMan.glb when ``../shared/assets`` is there, else oslecs's procedural humanoid. A scene file
+can use it too: ``[scene] effects = ["../examples/custom_effect.py"]`` loads every EffectKind
+listed in this module's ``EFFECT_KINDS``.
 """
 
 from __future__ import annotations
@@ -15,8 +17,6 @@ from numba import njit
 
 import oslecs
 from oslecs.effects import EffectKind, Param, find_joints
-from oslecs.model import Clip, Model, Skeleton
-from oslecs.procedural import bone_mesh
 from oslecs.random import Normal, Uniform
 
 
@@ -35,7 +35,7 @@ def breathe(time, phase, params, k, joint_data, translation, rotation, scale):
 
 def chest_joints(skeleton):
     """Default joints: the chest (or torso) joints of the skeleton."""
-    return find_joints(skeleton, "breathe", ("chest", "torso"))[-1:]
+    return find_joints(skeleton, "breathe", ("chest", "torso", "spine2"))[-1:]
 
 
 def full_share(skeleton, joints, options):
@@ -51,23 +51,13 @@ BREATHE = EffectKind(
     doc="Breathing: the chest's local scale is multiplied by 1 + depth sin(2 pi rate / 60 time + offset).")
 
 
-def procedural_humanoid() -> Model:
-    """Hips, spine, chest, neck, head, two legs; one 'Idle' clip that turns the head."""
-    names = ["Hips", "Spine", "Chest", "Neck", "Head", "LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg"]
-    parents = [-1, 0, 1, 2, 3, 0, 5, 0, 7]
-    offsets = [[0, 1, 0], [0, 0.15, 0], [0, 0.2, 0], [0, 0.25, 0], [0, 0.1, 0],
-               [0.1, 0, 0], [0, -0.45, 0], [-0.1, 0, 0], [0, -0.45, 0]]
-    sk = Skeleton(names, parents, offsets, [[0, 0, 0, 1]] * 9, [[1, 1, 1]] * 9)
-    t = np.linspace(0, 2, 9)
-    head = np.stack([np.zeros_like(t), np.sin(t * np.pi) * 0.2, np.zeros_like(t), np.ones_like(t)], axis=1)
-    head /= np.linalg.norm(head, axis=1, keepdims=True)
-    clip = Clip.from_tracks("Idle", 9, {(4, 1): (t, head, "LINEAR")})
-    return Model("humanoid", sk, bone_mesh(sk), {"Idle": clip})
+#: What a scene file's ``[scene] effects = [...]`` takes from this module.
+EFFECT_KINDS = [BREATHE]
 
 
 def main() -> int:
     path = Path(__file__).resolve().parents[1].parent / "shared" / "assets" / "gltf" / "khronos" / "CesiumMan.glb"
-    model = oslecs.load(path) if path.is_file() else procedural_humanoid()
+    model = oslecs.load(path) if path.is_file() else oslecs.humanoid()
     clip = next(iter(model.clips))
     n = 1000
     world = oslecs.World()

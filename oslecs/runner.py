@@ -113,7 +113,7 @@ def build(scene: Scene, effect_kinds=None) -> Run:
     """Spawn every group of ``scene`` into a fresh World (deterministic for a given scene and seed)."""
     data = scene.data
     world = World()
-    for kind in (effect_kinds or {}).values():
+    for kind in {**scene.effect_kinds, **(effect_kinds or {})}.values():
         world.register_effect(kind)
     scene_seed = data["scene"]["seed"]
     groups, events, all_pos = [], [], []

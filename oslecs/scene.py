@@ -41,6 +41,7 @@ class Scene:
     data: dict
     models: dict = field(default_factory=dict)  # name -> oslecs.Model
     model_paths: dict = field(default_factory=dict)  # name -> resolved path or "procedural:..."
+    effect_kinds: dict = field(default_factory=dict)  # user effect kinds from [scene] effects, by name
 
     @property
     def crowd(self) -> list:
@@ -221,9 +222,34 @@ def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> Non
         a, b = out["frames"]
         if a != int(a) or b != int(b) or not 0 <= a < b:
             problems.append(Problem("output.frames", f"expected [first, end) with 0 <= first < end, got {[a, b]}"))
+    for k, plugin in enumerate(data["scene"]["effects"]):
+        _load_effect_plugin(scene, plugin, f"scene.effects[{k}]", problems)
     if not problems and load_models:
         for i, group in enumerate(data["crowd"]):
             _check_group(scene, i, group, problems)
+
+
+def _load_effect_plugin(scene, plugin, where, problems):
+    """Import a user's Python file and take the EffectKinds listed in its ``EFFECT_KINDS``."""
+    import runpy
+
+    from .effects import EffectKind
+
+    path = Path(plugin) if Path(plugin).is_absolute() else scene.path.parent / plugin
+    if not path.is_file():
+        problems.append(Problem(where, f"effect plug-in not found; tried: {path}"))
+        return
+    try:
+        namespace = runpy.run_path(str(path), run_name="oslecs_scene_effects")
+    except Exception as e:  # the user's code: report it, do not crash
+        problems.append(Problem(where, f"importing {path} failed: {type(e).__name__}: {e}"))
+        return
+    kinds = namespace.get("EFFECT_KINDS")
+    if not isinstance(kinds, (list, tuple)) or not all(isinstance(k, EffectKind) for k in kinds):
+        problems.append(Problem(where, f"{path} must define EFFECT_KINDS, a list of oslecs.effects.EffectKind"))
+        return
+    for kind in kinds:
+        scene.effect_kinds[kind.name] = kind
 
 
 def _retextured(model, image_path):
@@ -251,6 +277,7 @@ def _load_model(path):
 def _check_group(scene, i, group, problems):
     from .effects import BUILTIN_EFFECTS
 
+    known_effects = {**BUILTIN_EFFECTS, **scene.effect_kinds}
     model = scene.models.get(group["model"])
     if model is None:
         return
@@ -289,11 +316,11 @@ def _check_group(scene, i, group, problems):
         check_mask(action["mask"], f"{base}.actions[{k}].mask")
     for k, effect in enumerate(group["effects"]):
         where = f"{base}.effects[{k}]"
-        kind = BUILTIN_EFFECTS.get(effect["kind"])
+        kind = known_effects.get(effect["kind"])
         if kind is None:
             problems.append(Problem(f"{where}.kind", f"unknown effect {effect['kind']!r}"
-                                                     f"{_did_you_mean(effect['kind'], BUILTIN_EFFECTS)}; known: "
-                                                     f"{', '.join(sorted(BUILTIN_EFFECTS))}"))
+                                                     f"{_did_you_mean(effect['kind'], known_effects)}; known: "
+                                                     f"{', '.join(sorted(known_effects))}"))
             continue
         names = [p.name for p in kind.params] + [o.name for o in kind.options]
         for key in effect["params"]:

@@ -310,6 +310,9 @@ SCENE = Table({
         "name": string("", doc="title"),
         "seed": number(0, integer=True, doc="seed of every random choice not given its own seed"),
         "description": string("", doc="free text"),
+        "effects": list_of(string(), default=[], doc="Python files (relative to the scene) whose EFFECT_KINDS "
+                                                     "list user effect kinds usable by name below",
+                           example='["../examples/custom_effect.py"]'),
     }, doc="The scene as a whole."),
     "models": Table({}, entry=MODEL, doc="Models by name."),
     "crowd": CROWD,

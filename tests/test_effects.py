@@ -6,6 +6,8 @@ import math
 from pathlib import Path
 
 import numpy as np
+
+import oslecs
 import pytest
 from numba import njit
 
@@ -448,15 +450,16 @@ def load_example():
 
 def test_the_example_effect_registered_by_name():
     ex = load_example()
-    model = ex.procedural_humanoid()
+    model = oslecs.humanoid()
     world = World()
-    ids = world.spawn(model, 5, clip="Idle", time=np.linspace(0, 1, 5))
+    ids = world.spawn(model, 5, clip="idle", time=np.linspace(0, 1, 5))
     world.register_effect(ex.BREATHE)
     assert "breathe" in world.effect_kinds() and "lean" in world.effect_kinds()
     g = world.add_effect(ids, "breathe", depth=Uniform(0.01, 0.05), rate=12.0, offset=Uniform(0, 3))
-    assert model.skeleton.names[g.joints[0]] == "Chest"
+    chest = model.skeleton.index("Spine2")
+    assert g.joints[0] == chest
     world.step(0.8)
-    s = world.table(model).columns["local_scale"][:5, 2]
+    s = world.table(model).columns["local_scale"][:5, chest]
     f = 1 + g.param("depth").astype(float) * np.sin(2 * np.pi * 12 / 60 * 0.8 + g.param("offset").astype(float))
     np.testing.assert_allclose(s, np.repeat(f[:, None], 3, axis=1), rtol=1e-6)
 

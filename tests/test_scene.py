@@ -219,3 +219,30 @@ def test_locomotion_blends_synced_cycles_by_speed(tmp_path):
     bad = FOX.replace('clip = {choice = ["Walk", "Run"], weights = [3, 1]}',
                       'locomotion = {clips = ["Walk", "Run"], points = [3.0, 1.0]}')
     assert "crowd[0].locomotion.points: expected increasing numbers" in problems(tmp_path, bad).report()
+
+
+def test_user_effect_plugin_is_usable_by_name(tmp_path):
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "custom_effect.py"
+    text = f"""
+    [scene]
+    effects = ["{example}"]
+    [models.p]
+    path = "procedural:humanoid"
+    [[crowd]]
+    model = "p"
+    count = 3
+    clip = "idle"
+    [[crowd.effects]]
+    kind = "breathe"
+    depth = {{uniform = [0.02, 0.05]}}
+    """
+    scene = read_scene(write(tmp_path, text))
+    run = build(scene)
+    run.world.step(0.5)
+    assert "breathe" in scene.effect_kinds and run.world.table(run.groups[0].model).effects
+    bad = text.replace('kind = "breathe"', 'kind = "breath"')
+    assert "unknown effect 'breath'; did you mean \"breathe\"?" in problems(tmp_path, bad).report()
+    missing = text.replace(str(example), str(tmp_path / "nope.py"))
+    assert "scene.effects[0]: effect plug-in not found" in problems(tmp_path, missing).report()
