@@ -13,7 +13,7 @@ import numpy as np
 
 from .errors import ApiError
 from .masks import JointMask
-from .placement import headings, placement_matrices, positions
+from .placement import UP_ROTATIONS, headings, placement_matrices, positions
 from .random import Choice, Normal, Uniform, uniform01
 from .scene import Scene
 from .world import World
@@ -64,6 +64,18 @@ class Group:
 
 
 @dataclass
+class Carried:
+    """Props of one ``[[crowd.attachments]]`` entry: who carries which, on what joint, with what offset."""
+
+    group: int  # index of the carrying crowd group
+    model: object  # the prop model
+    props: np.ndarray  # (m,) prop entity ids
+    parents: np.ndarray  # (m,) carrier entity ids
+    joint: str
+    offset: np.ndarray  # (4, 4) in the carrier joint's frame (carrier units), as given to World.attach
+
+
+@dataclass
 class Run:
     """A scene turned into a world: its groups, timed actions and per-character tints."""
 
@@ -74,6 +86,7 @@ class Run:
     tints: dict = field(default_factory=dict)  # model -> (ids, (n, 3) rgb)
     centre: np.ndarray = None
     extent: float = 1.0
+    carried: list = field(default_factory=list)  # Carried, one per [[crowd.attachments]] with carriers
 
     def travel(self, dt: float) -> None:
         """Move travelling characters forward along their facing (in-place cycles walk over the ground)."""
@@ -109,6 +122,45 @@ def _mask(model, spec, clip_name):
     return JointMask.joints(sk, spec["joints"], weight=spec["weight"])
 
 
+def attachment_offset(spec: dict, carrier_scale: float, prop_scale: float, prop_up: str) -> np.ndarray:
+    """``(4, 4)`` offset of a ``[[crowd.attachments]]`` entry in the carrier joint's frame.
+
+    ``S(1 / carrier_scale) @ T(offset) @ Rz @ Ry @ Rx @ S(scale x prop_scale) @ R_up(prop)``: the
+    carrier's joint matrices carry its model scale, which the first factor undoes, so the offset is
+    in metres and the prop keeps its own model's scale and up axis.
+    """
+    rx, ry, rz = (math.radians(a) for a in spec["rotation"])
+    cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
+    rot = (np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1.0]]) @ np.array([[cy, 0, sy], [0, 1.0, 0], [-sy, 0, cy]])
+           @ np.array([[1.0, 0, 0], [0, cx, -sx], [0, sx, cx]]))
+    out = np.eye(4)
+    out[:3, :3] = rot @ (spec["scale"] * prop_scale * UP_ROTATIONS[prop_up]) / carrier_scale
+    out[:3, 3] = np.asarray(spec["offset"]) / carrier_scale
+    return out
+
+
+def _attach_props(run: Run, gi: int, g: dict, ids: np.ndarray, seed: int, keys: np.ndarray) -> None:
+    """Spawn and attach the props of group ``gi``'s ``[[crowd.attachments]]`` (carriers by seeded choice)."""
+    data, world = run.scene.data, run.world
+    carrier_spec = data["models"][g["model"]]
+    for k, att in enumerate(g["attachments"]):
+        aseed = att["seed"] if att["seed"] is not None else _seed(seed, "attachment", k)
+        chosen = uniform01(aseed, "carrier", keys) < att["fraction"]
+        if not chosen.any():
+            continue
+        model = run.scene.models[att["model"]]
+        spec = data["models"][att["model"]]
+        pkeys = keys[chosen]
+        props = world.spawn(model, len(pkeys), clip=att["clip"], time=draw(att["time"], aseed, "time", pkeys),
+                            speed=draw(att["speed"], aseed, "speed", pkeys))
+        offset = attachment_offset(att, carrier_spec["scale"], spec["scale"], spec["up"])
+        world.attach(props, ids[chosen], att["joint"], offset)
+        rgb = np.asarray(att["tint"] or [1.0, 1.0, 1.0])[:3] * np.asarray(spec["tint"] or [1.0, 1.0, 1.0])[:3]
+        prev_ids, prev_rgb = run.tints.get(model, (np.zeros(0, np.int64), np.zeros((0, 3))))
+        run.tints[model] = (np.concatenate([prev_ids, props]), np.concatenate([prev_rgb, np.tile(rgb, (len(props), 1))]))
+        run.carried.append(Carried(gi, model, props, ids[chosen], att["joint"], offset))
+
+
 def build(scene: Scene, effect_kinds=None) -> Run:
     """Spawn every group of ``scene`` into a fresh World (deterministic for a given scene and seed)."""
     data = scene.data
@@ -118,6 +170,7 @@ def build(scene: Scene, effect_kinds=None) -> Run:
     scene_seed = data["scene"]["seed"]
     groups, events, all_pos = [], [], []
     tints = {}
+    run = Run(scene, world, groups, events, tints)
     for gi, g in enumerate(data["crowd"]):
         model = scene.models[g["model"]]
         mspec = data["models"][g["model"]]
@@ -180,11 +233,13 @@ def build(scene: Scene, effect_kinds=None) -> Run:
         velocity = draw(g["travel"], seed, "travel", keys)
         direction = np.stack([np.sin(head), np.zeros(n), np.cos(head)], axis=1)
         groups.append(Group(model, ids, g, seed, velocity if np.any(velocity != 0) else None, direction))
+        _attach_props(run, gi, g, ids, seed, keys)
     events.sort(key=lambda e: e[0])
     pos = np.concatenate(all_pos) if all_pos else np.zeros((0, 3))
-    centre = pos.mean(axis=0) if len(pos) else np.zeros(3)
-    extent = float(np.max(np.linalg.norm(pos - centre, axis=1))) if len(pos) else 1.0
-    return Run(scene, world, groups, events, tints, centre, max(extent, 1.0))
+    run.centre = pos.mean(axis=0) if len(pos) else np.zeros(3)
+    extent = float(np.max(np.linalg.norm(pos - run.centre, axis=1))) if len(pos) else 1.0
+    run.extent = max(extent, 1.0)
+    return run
 
 
 def camera_at(run: Run, t: float, aspect: float):

@@ -10,10 +10,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import FormatError, OslecsError
+from .props import PROCEDURAL_PROPS
 from .schema import Problem, validate
 from .scene_schema import SCENE
 
-PROCEDURAL = {"procedural:humanoid"}
+PROCEDURAL = {"procedural:humanoid"} | {f"procedural:{name}" for name in PROCEDURAL_PROPS}
 OUTPUT_KINDS = {".mp4": "mp4", ".m4v": "mp4", ".gif": "gif", "": "png"}
 
 
@@ -175,11 +176,17 @@ def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> Non
     roots = default_asset_roots(assets)
     if not data["crowd"]:
         problems.append(Problem("crowd", "a scene needs at least one [[crowd]] group"))
-    used = {g["model"] for g in data["crowd"]}
+    used = {g["model"] for g in data["crowd"]} | {a["model"] for g in data["crowd"] for a in g["attachments"]}
     for i, group in enumerate(data["crowd"]):
         if group["model"] not in data["models"]:
             problems.append(Problem(f"crowd[{i}].model", f"no model named {group['model']!r} in [models]"
                                                          f"{_did_you_mean(group['model'], data['models'])}"))
+        for k, att in enumerate(group["attachments"]):
+            if att["model"] not in data["models"]:
+                problems.append(Problem(f"crowd[{i}].attachments[{k}].model",
+                                        f"no model named {att['model']!r} in [models]"
+                                        f"{_did_you_mean(att['model'], data['models'])}"))
+    _check_carry_cycles(data["crowd"], problems)
     for name, spec in data["models"].items():
         if spec is None or name not in used and not load_models:
             continue
@@ -229,6 +236,33 @@ def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> Non
             _check_group(scene, i, group, problems)
 
 
+def _check_carry_cycles(crowd, problems):
+    """Models carrying each other in a ring (or themselves) cannot be ordered: report where."""
+    edges = {}
+    for g in crowd:
+        for a in g["attachments"]:
+            edges.setdefault(g["model"], set()).add(a["model"])
+
+    def reaches(start, goal):
+        seen, todo = set(), [start]
+        while todo:
+            m = todo.pop()
+            if m == goal:
+                return True
+            if m not in seen:
+                seen.add(m)
+                todo.extend(edges.get(m, ()))
+        return False
+
+    for i, g in enumerate(crowd):
+        for k, a in enumerate(g["attachments"]):
+            if reaches(a["model"], g["model"]):
+                what = "itself" if a["model"] == g["model"] else f"{a['model']!r}, which carries it back"
+                problems.append(Problem(f"crowd[{i}].attachments[{k}].model",
+                                        f"model {g['model']!r} cannot carry {what}: attachments between models "
+                                        "must not form a cycle"))
+
+
 def _load_effect_plugin(scene, plugin, where, problems):
     """Import a user's Python file and take the EffectKinds listed in its ``EFFECT_KINDS``."""
     import runpy
@@ -265,12 +299,18 @@ def _retextured(model, image_path):
 
 
 def _load_model(path):
-    from .formats import load
+    """A model file through oslecs.load, a procedural model, or any other mesh trimesh reads as a prop."""
+    from .formats import LOADERS, load
+    from .props import procedural_prop, prop_from_mesh
 
     if path == "procedural:humanoid":
         from .humanoid import humanoid
 
         return humanoid()
+    if str(path).startswith("procedural:"):
+        return procedural_prop(str(path).split(":", 1)[1])
+    if Path(path).suffix.lower() not in LOADERS:
+        return prop_from_mesh(path)
     return load(path)
 
 
@@ -332,3 +372,11 @@ def _check_group(scene, i, group, problems):
             check_joint(j, f"{where}.joints")
         if effect["subtree"] is not None:
             check_joint(effect["subtree"], f"{where}.subtree")
+    for k, att in enumerate(group["attachments"]):
+        where = f"{base}.attachments[{k}]"
+        check_joint(att["joint"], f"{where}.joint")
+        prop = scene.models.get(att["model"])
+        if prop is not None and att["clip"] is not None and att["clip"] not in prop.clips:
+            problems.append(Problem(f"{where}.clip", f"model {att['model']!r} has no clip {att['clip']!r}"
+                                                     f"{_did_you_mean(att['clip'], prop.clips)}; its clips: "
+                                                     f"{', '.join(prop.clips) or '(none)'}"))

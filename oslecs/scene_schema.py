@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import difflib
 
+from .props import PROCEDURAL_PROPS
 from .schema import Problem, Table, boolean, custom, list_of, number, one_of, show, string, vector
 
 PLACEMENTS = ("grid", "random", "disc", "line", "path", "list")
@@ -237,6 +238,33 @@ LOCOMOTION = Table({
        "parameter (oslecs.blend1d), so feet stay in step and the cycle length follows the weights. "
        "Replaces `clip` when given.", extra=_locomotion_extra)
 
+def _attachment_extra(out, path, problems):
+    if out.get("scale") is not None and out["scale"] <= 0:
+        problems.append(Problem(f"{path}.scale", f"expected a positive number, got {show(out['scale'])}"))
+
+
+ATTACHMENT = Table({
+    "model": string(None, doc="the prop: name of a [models.NAME] table (a procedural prop, a mesh file, or any "
+                              "model, animated or not)", required=True, example='"lantern"'),
+    "joint": string(None, doc="joint of the group's model that carries it", required=True, example='"RightHand"'),
+    "offset": vector(3, [0.0, 0.0, 0.0], doc="position of the prop's origin in the joint's frame", unit="m",
+                     example="[0, -0.05, 0.02]"),
+    "rotation": vector(3, [0.0, 0.0, 0.0], doc="turn of the prop in the joint's frame: about x, then y, then z",
+                       unit="degrees", example="[0, 0, 90]"),
+    "scale": number(1.0, doc="extra uniform scale of the prop (on top of its model's scale)"),
+    "fraction": number(1.0, doc="share of the group that carries one (chosen with the seed)", low=0, high=1),
+    "seed": number(None, integer=True, doc="seed of the choice of carriers and of the prop's draws (default: "
+                                           "derived from the group seed)"),
+    "clip": string(None, doc="clip the prop plays (a prop can be an animated model)"),
+    "time": dist(0.0, doc="start time on the prop's clip", unit="s"),
+    "speed": dist(1.0, doc="playback rate of the prop's clip"),
+    "tint": color(None, doc="colour multiplier of the props (default: their model's tint)"),
+}, doc="Props carried rigidly by the group's characters: one prop per chosen character, following its joint "
+       "every frame after the character's effects (oslecs.World.attach). The prop keeps its model's `scale` "
+       "and `up`, and the offset is in metres whatever the carrier's scale: with no offset or rotation the "
+       "prop's origin is at the joint and its up axis along the joint's y axis.", array=True,
+    extra=_attachment_extra)
+
 CROWD = Table({
     "model": string(None, doc="name of a [models.NAME] table", required=True),
     "count": number(1, integer=True, low=0, doc="number of characters"),
@@ -256,10 +284,13 @@ CROWD = Table({
     "layers": LAYER,
     "actions": ACTION,
     "effects": EFFECT,
+    "attachments": ATTACHMENT,
 }, doc="A group of characters of one model.", array=True, required=True)
 
 MODEL = Table({
-    "path": string(None, doc='model file (.glb .gltf .md5mesh .md5anim .bvh) or "procedural:humanoid"',
+    "path": string(None, doc='model file (.glb .gltf .md5mesh .md5anim .bvh), "procedural:humanoid", a procedural '
+                             f'prop ({", ".join(f"`procedural:{n}`" for n in PROCEDURAL_PROPS)}), or any other '
+                             'mesh file trimesh reads (.obj .stl .ply .off ...) as a static prop',
                    required=True, example='"gltf/khronos/Fox.glb"'),
     "scale": number(1.0, doc="uniform scale from file units to metres", low=0, example="0.01"),
     "up": string("+Y", doc="the file's up axis (turned to +Y)", choices=UP_AXES),

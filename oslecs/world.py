@@ -7,6 +7,7 @@ import numpy as np
 from systems.columns import column_specs
 from systems.schedule import FRAME
 
+from .attachments import AttachmentControl
 from .errors import ApiError
 from .layers import LayerControl, per_instance
 from .model import Model
@@ -86,7 +87,7 @@ class TableView:
         self.effects = ()
 
 
-class World(LayerControl):
+class World(LayerControl, AttachmentControl):
     """Characters of any number of models, animated together by the frame's systems.
 
     >>> world = World()
@@ -96,7 +97,9 @@ class World(LayerControl):
     (1000, 1728, 3)
 
     Spawning and despawning happen between frames (``step`` is never interrupted); newly spawned
-    rows are posed at their spawn time immediately, so every read is consistent.
+    rows are posed at their spawn time immediately, so every read is consistent. Tables run in
+    an order where a model's table runs after the tables of the models that carry it
+    (:meth:`attach`, :mod:`oslecs.attachments`).
     """
 
     def __init__(self, layers: int = 2):
@@ -109,6 +112,7 @@ class World(LayerControl):
         self._table_list: list[Table] = []
         self._next_id = 0
         self._effect_kinds = None  # name -> EffectKind, the built-in ones first (created on first use)
+        self._attachments = {}  # (id(parent model), id(prop model)) -> AttachmentGroup
         self.time = 0.0
 
     # -- tables ------------------------------------------------------------------------------
@@ -195,7 +199,11 @@ class World(LayerControl):
         return ids
 
     def despawn(self, ids) -> None:
-        """Remove characters; rows are compacted (the last rows move into the holes)."""
+        """Remove characters; rows are compacted (the last rows move into the holes).
+
+        Attachments of a removed prop go with it; the props of a removed parent are detached and
+        stay where they were.
+        """
         ids = self._check_ids(ids)
         slots = self._entity_table[ids]
         for slot in np.unique(slots):
@@ -216,10 +224,15 @@ class World(LayerControl):
             for group in self._table_list[slot].effects:
                 group.keep(self._entity_table[group.entities] >= 0)
                 group.rows = self._entity_row[group.entities]
+        self._prune_attachments()
 
     # -- the frame ---------------------------------------------------------------------------
     def step(self, dt: float) -> None:
-        """Run one frame of the whole schedule (:data:`systems.schedule.FRAME`) for every character."""
+        """Run one frame of the whole schedule (:data:`systems.schedule.FRAME`) for every character.
+
+        Tables run one after another, parents before the props they carry; an attached prop is
+        placed at its parent's joint (after the parent's post-effects) just before its table runs.
+        """
         try:
             dt = float(dt)
         except (TypeError, ValueError):
@@ -227,9 +240,10 @@ class World(LayerControl):
         if not np.isfinite(dt):
             raise ApiError(f"dt: expected a finite number of seconds, got {dt}")
         self.time += dt
-        for table in self._table_list:
+        for table in self._frame_order():
             table.time = self.time
             if table.count:
+                self._place_props(table)
                 self._run_frame(table, dt)
 
     @staticmethod
@@ -298,6 +312,10 @@ class World(LayerControl):
     def joint_world_matrices(self, model: Model) -> np.ndarray:
         """``(N, J, 4, 4) float32`` world matrices of every joint of ``model``'s characters."""
         return self._column(model, "model_matrices")
+
+    def placements(self, model: Model) -> np.ndarray:
+        """``(N, 4, 4) float32`` model-to-world transform of each of ``model``'s characters."""
+        return self._column(model, "placement")
 
     def vertices(self, model: Model) -> np.ndarray:
         """``(N, V, 3) float32`` posed vertices, every primitive concatenated (mesh order)."""
