@@ -15,6 +15,10 @@ EXAMPLES = {
     "info": "example:\n  oslecs info ../shared/assets/gltf/khronos/Fox.glb",
     "bench": "examples:\n  oslecs bench --sizes 1 100 1000 --frames 50 --out benchmarks/results/latest.json\n"
              "  oslecs bench --propagation --characters 1000 --joints 19 31 100",
+    "retarget": "examples:\n  oslecs retarget ../shared/assets/bvh/cmu_motionbuilder/walk.bvh "
+                "../shared/assets/gltf/khronos/CesiumMan.glb --print-map\n"
+                "  oslecs retarget ../shared/assets/bvh/cmu_3dsmax/131_01.bvh humanoid --out walk_humanoid.bvh\n"
+                "  oslecs retarget walk.bvh CesiumMan.glb --map leg_joint_L_5= --out cesium_walk.glb",
 }
 
 
@@ -52,6 +56,63 @@ def _run(args) -> int:
         print(f"wrote {summary['output']}: {summary['frames']} frames of {summary['characters']} characters in "
               f"{summary['total_s']:.1f} s; per frame: animation {summary['animation']:.1f} ms, rendering "
               f"{summary['rendering']:.1f} ms, encoding {summary['encoding']:.1f} ms (set-up {summary['build_ms']:.0f} ms)")
+    return 0
+
+
+def _load_model(path):
+    """A model file, or ``humanoid`` for the procedural humanoid."""
+    from .formats import load
+
+    if str(path) == "humanoid" and not os.path.exists(path):
+        from .humanoid import humanoid
+
+        return humanoid()
+    return load(path)
+
+
+def _retarget(args) -> int:
+    from .errors import ApiError
+    from .jointmap import auto_map
+
+    out = args.out
+    if out and not out.lower().endswith((".bvh", ".glb")):
+        raise ApiError(f"--out {out!r}: expected a .bvh or .glb file name")
+    overrides = {}
+    for item in args.map or []:
+        if "=" not in item:
+            raise ApiError(f"--map {item!r}: expected TARGET=SOURCE (or TARGET= to leave the target joint unmapped)")
+        t, src = item.split("=", 1)
+        overrides[t.strip()] = src.strip() or None
+    source = _load_model(args.source)
+    target = _load_model(args.target)
+    if out and out.lower().endswith(".glb") and not str(target.source).lower().endswith(".glb"):
+        raise ApiError(f"--out {out!r}: a .glb output copies a .glb target, and {args.target} is not one; use .bvh")
+    if not source.clips:
+        raise ApiError(f"{args.source}: the source has no clips to retarget")
+    clip = args.clip if args.clip is not None else next(iter(source.clips))
+    if clip not in source.clips:
+        raise ApiError(f"--clip {clip!r}: {source.name!r} has no such clip; its clips: {', '.join(source.clips)}")
+    if args.fps is not None and not args.fps > 0:
+        raise ApiError(f"--fps {args.fps}: expected a positive number")
+    joint_map = auto_map(source, target, overrides, source_clip=clip)
+    if args.print_map:
+        print(joint_map.describe())
+        if not out:
+            return 0
+    from .retarget import format_quality, quality, retarget, with_clip
+
+    result = retarget(source, clip, target, joint_map, name=args.name, fps=args.fps)
+    print(f"retargeted {source.name}:{clip} onto {target.name}: clip {result.name!r}, {result.frame_count} frames, "
+          f"{result.duration:.3g} s")
+    print(format_quality(quality(source, clip, target, result, joint_map)))
+    if out:
+        from .export import save_bvh, save_gltf_animation
+
+        if out.lower().endswith(".bvh"):
+            save_bvh(with_clip(target, result), result, out)
+        else:
+            save_gltf_animation(target, result, out)
+        print(f"wrote {out}")
     return 0
 
 
@@ -119,6 +180,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_arguments(p)
     p.set_defaults(func=_bench)
+    p = sub.add_parser("retarget", help="retarget a clip from one skeleton onto another",
+                       description="Retarget a clip of SOURCE onto the skeleton of TARGET (a model file, or "
+                                   "'humanoid' for the procedural one) with an automatic joint map; prints the "
+                                   "quality measures, optionally the map, and saves the result.",
+                       epilog=EXAMPLES["retarget"], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("source", help="model with the clip (.bvh, .glb/.gltf, .md5mesh)")
+    p.add_argument("target", help="model to animate, or 'humanoid'")
+    p.add_argument("--clip", help="source clip (default: its first)")
+    p.add_argument("--print-map", action="store_true",
+                   help="print the joint map and what it left unmapped (and stop, unless --out is given)")
+    p.add_argument("--map", action="append", metavar="TARGET=SOURCE",
+                   help="override one pair (TARGET= leaves the target joint unmapped); repeatable")
+    p.add_argument("--out", metavar="FILE", help="save the retargeted clip: .bvh (target skeleton) or .glb "
+                                                 "(a copy of a .glb target with the clip appended)")
+    p.add_argument("--name", help="name of the retargeted clip (default CLIP@TARGET)")
+    p.add_argument("--fps", type=float, help="sample rate (default: the source's key times)")
+    p.set_defaults(func=_retarget)
     return parser
 
 
