@@ -217,7 +217,10 @@ def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> Non
             except OslecsError as e:
                 problems.append(Problem(where, f"cannot load the model: {e}"))
                 continue
-            scene.models[name] = _retextured(model, spec["texture"]) if spec.get("texture") else model
+            model = _retextured(model, spec["texture"]) if spec.get("texture") else model
+            for k, rt in enumerate(spec.get("retarget") or []):
+                model = _retargeted(model, rt, f"models.{name}.retarget[{k}]", scene, roots, problems)
+            scene.models[name] = model
     out = data["output"]
     ext = Path(out["path"]).suffix.lower()
     if ext not in OUTPUT_KINDS:
@@ -284,6 +287,48 @@ def _load_effect_plugin(scene, plugin, where, problems):
         return
     for kind in kinds:
         scene.effect_kinds[kind.name] = kind
+
+
+def _retargeted(model, spec, where, scene, roots, problems):
+    """``model`` with the clips of ``spec["source"]`` retargeted onto it (problems reported, not raised)."""
+    from .jointmap import auto_map
+    from .retarget import retarget, with_clip
+
+    found, tried = resolve_asset(spec["source"], scene.path.parent, roots)
+    if found is None:
+        problems.append(Problem(f"{where}.source", f"motion file not found; tried: {', '.join(map(str, tried))}"))
+        return model
+    try:
+        source = _load_model(found)
+    except OslecsError as e:
+        problems.append(Problem(f"{where}.source", f"cannot load the motion: {e}"))
+        return model
+    clips = [spec["clip"]] if spec["clip"] else list(source.clips)
+    if spec["clip"] and spec["clip"] not in source.clips:
+        problems.append(Problem(f"{where}.clip", f"{found.name} has no clip {spec['clip']!r}"
+                                                 f"{_did_you_mean(spec['clip'], source.clips)}; its clips: "
+                                                 f"{', '.join(source.clips)}"))
+        return model
+    bad = False
+    for target_joint, source_joint in spec["map"].items():
+        if target_joint not in model.skeleton.names:
+            problems.append(Problem(f"{where}.map.{target_joint}", f"the model has no joint {target_joint!r}"
+                                                                   f"{_did_you_mean(target_joint, model.skeleton.names)}"))
+            bad = True
+        if source_joint is not None and source_joint not in source.skeleton.names:
+            problems.append(Problem(f"{where}.map.{target_joint}", f"{found.name} has no joint {source_joint!r}"
+                                                                   f"{_did_you_mean(source_joint, source.skeleton.names)}"))
+            bad = True
+    if bad:
+        return model
+    try:
+        for clip in clips:
+            joint_map = auto_map(source, model, overrides=spec["map"], source_clip=clip)
+            name = spec["name"] if spec["name"] and len(clips) == 1 else clip
+            model = with_clip(model, retarget(source, clip, model, joint_map, name=name, spread=spec["spread"]))
+    except OslecsError as e:
+        problems.append(Problem(where, f"cannot retarget {found.name} onto the model: {e}"))
+    return model
 
 
 def _retextured(model, image_path):

@@ -287,6 +287,27 @@ CROWD = Table({
     "attachments": ATTACHMENT,
 }, doc="A group of characters of one model.", array=True, required=True)
 
+def _joint_pairs(value, path, problems):
+    """``{target joint = "source joint"}``; an empty string leaves the target joint unmapped."""
+    if not isinstance(value, dict) or not all(isinstance(v, str) for v in value.values()):
+        problems.append(Problem(path, f'expected a table of target joint = "source joint" names, got {show(value)}'))
+        return {}
+    return {str(k): (v or None) for k, v in value.items()}
+
+
+RETARGET = Table({
+    "source": string(None, doc="motion file whose clip(s) this model plays (paths as for `path`)", required=True,
+                     example='"bvh/cmu_reallusion_cc/005_02.bvh"'),
+    "clip": string(None, doc="the source clip (default: every clip of the source)"),
+    "name": string(None, doc="name of the new clip (default: the source clip's name)"),
+    "map": custom("table of target = source joint names", _joint_pairs, {},
+                  doc='overrides of the automatic joint map; "" leaves a joint unmapped',
+                  example='{"leg_joint_L_1" = "CC_Base_L_Thigh"}'),
+    "spread": boolean(False, doc="spread rotations along unmapped target chains"),
+}, doc="Skeleton fitting: clips of another skeleton retargeted onto this model (oslecs.retarget), so they "
+       "can be used by name like its own.", array=True)
+
+
 MODEL = Table({
     "path": string(None, doc='model file (.glb .gltf .md5mesh .md5anim .bvh), "procedural:humanoid", a procedural '
                              f'prop ({", ".join(f"`procedural:{n}`" for n in PROCEDURAL_PROPS)}), or any other '
@@ -296,6 +317,7 @@ MODEL = Table({
     "up": string("+Y", doc="the file's up axis (turned to +Y)", choices=UP_AXES),
     "tint": color(None, doc="colour multiplier for every character of the model"),
     "texture": string(None, doc="image file replacing the model's base-colour textures"),
+    "retarget": RETARGET,
 }, doc="Models by name, used by crowd groups.")
 
 CAMERA = Table({

@@ -6,6 +6,7 @@ import numpy as np
 
 from oslecs.runner import build
 from oslecs.scene import read_scene
+from tests.shared import ASSETS, asset
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
@@ -28,3 +29,26 @@ def test_randomised_crowd_no_two_members_share_a_pose():
     assert d.min() > 1e-3, f"two characters share a pose (max joint difference {d.min():.2e} m)"
     # and the spread is real: the median nearest-neighbour difference is centimetres, not numerical noise
     assert np.median(d.min(axis=1)) > 0.01
+
+
+def test_dancer_end_effectors_follow_the_source():
+    from oslecs.retarget import quality
+
+    asset("bvh/cmu_reallusion_cc/005_02.bvh")
+    asset("md5/bob/Bob.md5mesh")
+    scene = read_scene(SCENES / "dancer.toml", assets=ASSETS)
+    source = scene.models["source"]
+    for name in ("cesium", "bob"):
+        target = scene.models[name]
+        q = quality(source, "005_02", target, target.clips["dance"])
+        assert q["frames"] > 500
+        assert q["limb_direction_deg"]["max"] < 0.5  # arms and legs point where the dancer's point
+        eff = q["effectors"]
+        # feet move as the dancer's to a tenth of a leg; hands to 0.3 leg lengths (longer arms than
+        # the dancer's relative to the legs: the limbs point the same way, the reach differs)
+        assert max(eff["left_foot"]["motion_mean"], eff["right_foot"]["motion_mean"]) < 0.1
+        assert max(eff["left_hand"]["motion_mean"], eff["right_hand"]["motion_mean"]) < 0.3
+        assert q["sink"] < 0.005  # feet stay on the ground
+        assert q["max_step_deg"] <= 1.5 * q["source_max_step_deg"] + 2.0  # no flips
+
+# The third application, the carried prop, is tests/test_attachments.py::test_carry_scene_keeps_the_chainsaw_at_the_hand.
