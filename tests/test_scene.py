@@ -246,3 +246,26 @@ def test_user_effect_plugin_is_usable_by_name(tmp_path):
     assert "unknown effect 'breath'; did you mean \"breathe\"?" in problems(tmp_path, bad).report()
     missing = text.replace(str(example), str(tmp_path / "nope.py"))
     assert "scene.effects[0]: effect plug-in not found" in problems(tmp_path, missing).report()
+
+
+def test_retarget_in_scene_files_and_its_errors(tmp_path):
+    asset("bvh/cmu_motionbuilder/walk.bvh")
+    text = """
+    [models.p]
+    path = "procedural:humanoid"
+    [[models.p.retarget]]
+    source = "bvh/cmu_motionbuilder/walk.bvh"
+    name = "mocap_walk"
+    map = {LeftToeBase = ""}
+    [[crowd]]
+    model = "p"
+    clip = "mocap_walk"
+    """
+    scene = read_scene(write(tmp_path, text), assets=ASSETS)
+    assert "mocap_walk" in scene.models["p"].clips and "walk" in scene.models["p"].clips
+    report = problems(tmp_path, text.replace("LeftToeBase", "LeftToeBsae")).report()
+    assert "models.p.retarget[0].map.LeftToeBsae: the model has no joint 'LeftToeBsae'; did you mean" in report
+    report = problems(tmp_path, text.replace("walk.bvh", "wlak.bvh")).report()
+    assert "models.p.retarget[0].source: motion file not found; tried:" in report
+    report = problems(tmp_path, text.replace('name = "mocap_walk"', 'clip = "run"')).report()
+    assert "models.p.retarget[0].clip: walk.bvh has no clip 'run'" in report
