@@ -5,7 +5,7 @@ from __future__ import annotations
 import difflib
 
 from .props import PROCEDURAL_PROPS
-from .schema import Problem, Table, boolean, custom, list_of, number, one_of, show, string, vector
+from .schema import Problem, Table, boolean, custom, list_of, number, show, string, vector
 
 PLACEMENTS = ("grid", "random", "disc", "line", "path", "list")
 BLEND_MODES = ("blend", "override", "additive")

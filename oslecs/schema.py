@@ -204,21 +204,6 @@ def list_of(item: Key, *, default=MISSING, doc="", unit="", example="", min_leng
     return Key(f"list of {item.type}", check, default, doc, unit or item.unit, example)
 
 
-def one_of(*alternatives: Key, default=MISSING, doc="", unit="", example="", required=False) -> Key:
-    """The first alternative that accepts the value without problems."""
-
-    def check(v, path, problems):
-        for alt in alternatives:
-            trial = []
-            out = alt.check(v, path, trial)
-            if not trial:
-                return out
-        problems.append(Problem(path, f"expected {' or '.join(a.type for a in alternatives)}, got {show(v)}"))
-        return default if default is not MISSING else None
-
-    return Key(" or ".join(a.type for a in alternatives), check, default, doc, unit, example, required)
-
-
 def custom(type_name: str, check: Callable, default=MISSING, *, doc="", unit="", example="", required=False) -> Key:
     return Key(type_name, check, default, doc, unit, example, required)
 
