@@ -1,44 +1,65 @@
-"""The benchmark harness: median time per stage per frame, at several crowd sizes."""
+"""The benchmark harness: median time per stage per frame, at several crowd sizes, per workload.
+
+``oslecs bench`` runs the workloads of :mod:`oslecs.bench_workloads` (CesiumMan one clip, a
+synthetic ozz-animation-shaped crowd, Fox two clips, a mixed crowd) at each crowd size, frame by
+frame interleaving: the current stages, the previous skinning stage (:mod:`oslecs.bench_reference`,
+up to ``--before-max`` characters) and a write-only fill of the skinned output's size (the
+bandwidth the skinning stage is compared with). A STREAM-style copy/fill runs at the start and
+the end; the naive numpy pipeline runs up to ``--naive-max`` characters. Writes JSON and a
+scaling plot (matplotlib, imported only then).
+"""
 
 from __future__ import annotations
 
 import json
 import os
 import platform
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from numba import njit, prange
 
 from .errors import ApiError
 
-DEFAULT_SIZES = (1, 100, 1000, 4000)
+DEFAULT_SIZES = (1, 10, 100, 1000, 4000, 10000)
+QUICK_SIZES = (1, 10)
 PROPAGATION_JOINTS = (19, 31, 100)
+OUTPUT_COLUMNS = ("vertices", "normals")
 
 
 def default_model_path() -> Path | None:
     """Fox.glb from the shared assets (two locomotion clips), when that folder is there."""
-    root = os.environ.get("OSLECS_ASSETS")
-    candidates = [Path(root)] if root else []
-    candidates.append(Path(__file__).resolve().parents[1].parent / "shared" / "assets")
-    for base in candidates:
-        path = base / "gltf" / "khronos" / "Fox.glb"
-        if path.is_file():
-            return path
-    return None
+    from .bench_workloads import asset_root
+
+    root = asset_root()
+    path = root / "gltf" / "khronos" / "Fox.glb" if root else None
+    return path if path is not None and path.is_file() else None
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--model", help="model file (default: Fox.glb from the shared assets)")
+    p.add_argument("--workloads", nargs="+", metavar="NAME",
+                   help="cesium, ozz, fox, mixed, model (default: all that can run here; with --model: model)")
+    p.add_argument("--model", help="a model file for the 'model' workload")
     p.add_argument("--clips", nargs="+", metavar="CLIP",
-                   help="clips of the two blended layers (default: the model's first two, or its first twice)")
-    p.add_argument("--sizes", nargs="+", type=int, default=list(DEFAULT_SIZES), metavar="N",
-                   help="crowd sizes (default: %(default)s)")
-    p.add_argument("--frames", type=int, default=60, help="measured frames per size (default: %(default)s)")
-    p.add_argument("--warmup", type=int, default=5, help="unmeasured frames first (default: %(default)s)")
+                   help="one or two clips of --model (default: its first two)")
+    p.add_argument("--sizes", nargs="+", type=int, default=None, metavar="N",
+                   help=f"crowd sizes (default: {' '.join(map(str, DEFAULT_SIZES))})")
+    p.add_argument("--frames", type=int, default=None, help="measured frames per size (default: 20)")
+    p.add_argument("--warmup", type=int, default=None, help="unmeasured frames first (default: 3)")
+    p.add_argument("--before-max", type=int, default=1000, metavar="N",
+                   help="run the previous skinning kernel up to this crowd size (default: %(default)s)")
+    p.add_argument("--naive-max", type=int, default=100, metavar="N",
+                   help="run the naive numpy pipeline up to this crowd size (default: %(default)s)")
+    p.add_argument("--quick", action="store_true",
+                   help="a smoke run: sizes 1 10, 2 frames, the ozz workload (or --model), small bandwidth test")
     p.add_argument("--out", default=None,
                    help="JSON output (default: benchmarks/results/pipeline.json, "
                         "or propagation.json with --propagation)")
+    p.add_argument("--plot", default="benchmarks/scaling.png", help="scaling plot, PNG (default: %(default)s)")
+    p.add_argument("--no-plot", action="store_true", help="write no plot")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--propagation", action="store_true",
                    help="instead: post-effect partial propagation against full forward kinematics, on synthetic "
@@ -49,89 +70,346 @@ def add_arguments(p) -> None:
                    help="skeleton sizes for --propagation (default: %(default)s)")
 
 
-def bench_pipeline(model, sizes, *, clips=None, frames=60, warmup=5, dt=1 / 30, seed=0) -> dict:
-    """Time each stage of :data:`systems.schedule.FRAME` for crowds of ``model``.
+# -- bandwidth ----------------------------------------------------------------------------------
 
-    Every character plays two layers (``clips[0]`` weight 0.6, ``clips[1]`` weight 0.4) with its
-    own random time offsets and speeds in [0.8, 1.2]. Returns a JSON-ready dict.
-    """
-    from systems.schedule import FRAME
+@njit(parallel=True, cache=True, nogil=True)
+def _fill(a, value):
+    for i in prange(a.shape[0]):
+        a[i] = value
 
-    from .world import World
 
-    names = list(model.clips)
-    if clips is None:
-        clips = names[:2] if len(names) >= 2 else names[:1] * 2
-    if len(clips) != 2 or not all(c in model.clips for c in clips):
-        raise ApiError(f"bench: need two clip names of {model.name!r}, got {clips}; its clips: {names}")
-    rng = np.random.default_rng(seed)
-    results = []
-    for n in sizes:
-        world = World(layers=2)
-        ids = world.spawn(model, n, clip=clips[0], time=rng.uniform(0, 10, n), speed=rng.uniform(0.8, 1.2, n),
-                          weight=0.6)
-        world.set_layer(ids, 1, clip=clips[1], time=rng.uniform(0, 10, n), speed=rng.uniform(0.8, 1.2, n),
-                        weight=0.4)
-        table = world.table(model)
-        samples = {name: [] for name, _ in FRAME}
-        for f in range(warmup + frames):
-            for name, stage in FRAME:
+@njit(parallel=True, cache=True, nogil=True)
+def _copy(src, dst):
+    for i in prange(src.shape[0]):
+        dst[i] = src[i]
+
+
+def stream(megabytes: float = 256, repeats: int = 10) -> dict:
+    """STREAM-style bandwidth in GB/s (medians): numba fill (bytes written), numba and numpy copy
+    (bytes read + written, as STREAM counts them; a plain store also reads the line first)."""
+    n = int(megabytes * 1e6 / 4)
+    a = np.ones(n, np.float32)
+    b = np.zeros(n, np.float32)
+    _fill(b, 2.0)
+    _copy(a, b)
+    runs = {"numba_fill": (lambda: _fill(b, 3.0), 4 * n), "numba_copy": (lambda: _copy(a, b), 8 * n),
+            "numpy_copy": (lambda: np.copyto(b, a), 8 * n)}
+    samples = {k: [] for k in runs}
+    for _ in range(repeats):
+        for k, (f, _nbytes) in runs.items():
+            t0 = time.perf_counter()
+            f()
+            samples[k].append(time.perf_counter() - t0)
+    out = {k + "_GBps": runs[k][1] / float(np.median(v)) / 1e9 for k, v in samples.items()}
+    out["megabytes"] = megabytes
+    return out
+
+
+# -- the pipeline -------------------------------------------------------------------------------
+
+def _frame(world, tables, dt, stages, samples):
+    world.time += dt
+    for table in tables:
+        table.time = world.time
+        if table.count:
+            for name, stage in stages:
                 t0 = time.perf_counter()
                 stage(table, dt)
-                t1 = time.perf_counter()
-                if f >= warmup:
-                    samples[name].append(t1 - t0)
-        stages = {name: float(np.median(v) * 1e3) for name, v in samples.items()}
-        totals = np.sum([samples[name] for name, _ in FRAME], axis=0)
-        total = float(np.median(totals) * 1e3)
-        results.append({"n": n, "stages_ms": stages, "total_ms": total,
-                        "per_character_us": total * 1e3 / max(n, 1),
-                        "vertices_per_second": n * model.mesh.num_vertices / (stages["skin_meshes"] / 1e3)
-                        if stages["skin_meshes"] > 0 else None})
-    return {
-        "benchmark": "pipeline",
-        "model": model.name,
-        "source": model.source,
-        "joints": model.skeleton.num_joints,
-        "vertices": model.mesh.num_vertices,
-        "max_influences": model.mesh.max_influences,
-        "clips": clips,
-        "frames": frames,
-        "warmup": warmup,
-        "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                    "cpus": os.cpu_count(), "python": platform.python_version(),
-                    "numba_threads": _numba_threads()},
-        "results": results,
-    }
+                samples[name] += time.perf_counter() - t0
+
+
+def _memory(tables) -> dict:
+    """Bytes per character (runtime state and skinned output separately) and shared bytes per model."""
+    from systems.columns import column_specs
+
+    state = output = 0
+    before = 0
+    shared = 0
+    chars = sum(t.count for t in tables)
+    for t in tables:
+        rt = t.runtime
+        specs = column_specs(t.layers, rt.num_joints, rt.num_palette, rt.num_vertices)
+        row = {name: int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
+               for name, (shape, dtype, _) in specs.items()}
+        out_row = sum(row[k] for k in OUTPUT_COLUMNS)
+        state += t.count * (sum(row.values()) - out_row)
+        output += t.count * out_row
+        before += t.count * rt.num_palette * 48  # the skin_matrices column the previous kernel needed
+        shared += sum(v.nbytes for v in vars(rt).values() if isinstance(v, np.ndarray)) + rt.skin_scratch().nbytes
+    per = max(chars, 1)
+    return {"state_bytes_per_character": state / per, "output_bytes_per_character": output / per,
+            "removed_skin_matrices_bytes_per_character": before / per, "shared_bytes_per_model": shared / len(tables)}
+
+
+def _measure(builds, frames, warmup, dt, before) -> list:
+    """Interleave frames of every (label, world, tables, stages) in ``builds``; medians in ms."""
+    totals = {label: [] for label, *_ in builds}
+    per_stage = {label: {name: [] for name, _ in stages} for label, _, _, stages in builds}
+    for f in range(warmup + frames):
+        for label, world, tables, stages in builds:
+            samples = {name: 0.0 for name, _ in stages}
+            _frame(world, tables, dt, stages, samples)
+            if f >= warmup:
+                totals[label].append(sum(samples.values()))
+                for name, v in samples.items():
+                    per_stage[label][name].append(v)
+    return {label: {"total_ms": float(np.median(totals[label]) * 1e3),
+                    "stages_ms": {k: float(np.median(v) * 1e3) for k, v in per_stage[label].items()}}
+            for label in totals}
+
+
+def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, before_max=1000,
+                   naive_max=100, naive_frames=2) -> dict:
+    """Per-size medians of ``workload`` (see the module docstring); a JSON-ready dict."""
+    from systems.schedule import FRAME
+
+    from .bench_reference import skin_before
+    from .bench_workloads import Workload, build_world, split
+
+    results = []
+    for n in sizes:
+        world, tables = build_world(workload, n, seed)
+        builds = [("after", world, tables, FRAME)]
+        if n <= before_max:
+            w2, t2 = build_world(workload, n, seed)
+            bufs = {id(t): np.zeros((max(t.count, 1), t.runtime.num_palette, 3, 4), np.float32) for t in t2}
+            old = [(name, stage) if name != "skin_meshes" else
+                   (name, lambda table, dt=0.0, bufs=bufs: skin_before(table, bufs[id(table)])) for name, stage in FRAME]
+            builds.append(("before", w2, t2, old))
+        if len(workload.groups) > 1:  # the same counts of each model, one model per world
+            for g, count in zip(workload.groups, split(n, workload.groups)):
+                w3, t3 = build_world(Workload(g.model.name, "", [g]), count, seed)
+                builds.append((f"alone:{g.model.name}", w3, t3, FRAME))
+        verts = sum(t.count * t.runtime.num_vertices for t in tables)
+        fill = np.zeros(verts * 6, np.float32)
+        builds.append(("fill", None, [], (("fill", lambda table, dt, a=fill: _fill(a, 1.0)),)))
+        timed = _measure([b if b[1] is not None else (b[0], _Clock(), [_FillTable()], b[3]) for b in builds],
+                         frames, warmup, dt, True)
+        after = timed["after"]
+        skin_s = after["stages_ms"]["skin_meshes"] / 1e3
+        total_s = after["total_ms"] / 1e3
+        row = {"n": n, "stages_ms": after["stages_ms"], "total_ms": after["total_ms"],
+               "per_character_us": after["total_ms"] * 1e3 / max(n, 1),
+               "characters_per_second": n / total_s if total_s > 0 else None,
+               "skinned_vertices": verts,
+               "vertices_per_second": verts / skin_s if skin_s > 0 else None,
+               "fill_ms": timed["fill"]["total_ms"],
+               "skin_fraction_of_fill_bandwidth": timed["fill"]["total_ms"] / after["stages_ms"]["skin_meshes"]
+               if skin_s > 0 else None,
+               "memory": _memory(tables)}
+        if "before" in timed:
+            b = timed["before"]
+            row["before"] = {"stages_ms": b["stages_ms"], "total_ms": b["total_ms"],
+                             "per_character_us": b["total_ms"] * 1e3 / max(n, 1),
+                             "vertices_per_second": verts / (b["stages_ms"]["skin_meshes"] / 1e3)
+                             if b["stages_ms"]["skin_meshes"] > 0 else None}
+            row["speedup"] = b["total_ms"] / after["total_ms"] if after["total_ms"] > 0 else None
+            row["skin_speedup"] = (b["stages_ms"]["skin_meshes"] / after["stages_ms"]["skin_meshes"]
+                                   if skin_s > 0 else None)
+        alone = {k.split(":", 1)[1]: v["total_ms"] for k, v in timed.items() if k.startswith("alone:")}
+        if alone:
+            row["alone_total_ms"] = alone
+            row["mixed_over_alone"] = after["total_ms"] / sum(alone.values()) if sum(alone.values()) > 0 else None
+        if 1 <= n <= naive_max:
+            row["naive"] = _naive(workload, n, seed, dt, naive_frames)
+            row["naive"]["ratio"] = (row["naive"]["per_character_us"] / row["per_character_us"]
+                                     if row["per_character_us"] > 0 else None)
+        results.append(row)
+        del world, tables, builds, fill
+    return {"name": workload.name, "description": workload.description,
+            "models": [{"name": g.model.name, "joints": g.model.skeleton.num_joints,
+                        "palette": len(g.model.mesh.palette_joints), "vertices": g.model.mesh.num_vertices,
+                        "max_influences": g.model.mesh.max_influences, "clips": list(g.clips), "share": g.share,
+                        "effects": ["lean", "look_at"] if g.effects else []} for g in workload.groups],
+            "results": results}
+
+
+class _Clock:
+    time = 0.0
+
+
+class _FillTable:
+    count = 1
+    time = 0.0
+
+
+def _naive(workload, n, seed, dt, frames) -> dict:
+    """Time the naive numpy pipeline on the workload's crowd of ``n``, after checking one frame
+    against the kernels (largest vertex difference)."""
+    from .bench_reference import NaivePipeline
+    from .bench_workloads import build_world
+
+    world, tables = build_world(workload, n, seed)
+    naive = [NaivePipeline(t) for t in tables if t.count]
+    world.step(dt)
+    for p in naive:
+        p.step(dt, world.time)
+    diff = max(float(np.abs(p.vertices - t.columns["vertices"][: t.count]).max())
+               for p, t in zip(naive, [t for t in tables if t.count]))
+    samples = []
+    for _ in range(frames):
+        world.time += dt
+        t0 = time.perf_counter()
+        for p in naive:
+            p.step(dt, world.time)
+        samples.append(time.perf_counter() - t0)
+    ms = float(np.median(samples) * 1e3)
+    return {"n": n, "frames": frames, "total_ms": ms, "per_character_us": ms * 1e3 / n,
+            "max_vertex_difference": diff}
+
+
+def bench(workloads, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, before_max=1000, naive_max=100,
+          naive_frames=2, stream_mb=256) -> dict:
+    """The whole report: machine, bandwidth (start and end), every workload at every size."""
+    report = {"benchmark": "pipeline", "frames": frames, "warmup": warmup, "dt": dt,
+              "load_average_start": _load(), "bandwidth_start": stream(stream_mb)}
+    report["workloads"] = [bench_workload(w, sizes, frames=frames, warmup=warmup, dt=dt, seed=seed,
+                                          before_max=before_max, naive_max=naive_max, naive_frames=naive_frames)
+                           for w in workloads]
+    report["bandwidth_end"] = stream(stream_mb)
+    report["load_average_end"] = _load()
+    report["machine"] = _machine()  # after the kernels ran: numba knows its threading layer then
+    report["targets"] = targets(report)
+    return report
+
+
+def bench_pipeline(model, sizes, *, clips=None, frames=20, warmup=3, dt=1 / 30, seed=0, **options) -> dict:
+    """One model file's workload (``clips``: one or two; default its first two) at ``sizes``."""
+    from .bench_workloads import workloads
+
+    return bench(workloads(["model"], model=model, clips=clips, seed=seed), sizes, frames=frames, warmup=warmup,
+                 dt=dt, seed=seed, **options)
+
+
+def targets(report) -> list:
+    """The issue's targets against this report: ``(target, value, met)`` rows (None: not measured)."""
+    by = {w["name"]: {r["n"]: r for r in w["results"]} for w in report["workloads"]}
+    rows = []
+
+    def at(name, n, key):
+        r = by.get(name, {}).get(n)
+        return None if r is None else r.get(key)
+
+    v = at("cesium", 1000, "total_ms")
+    rows.append(("1,000 CesiumMan, whole frame <= 10 ms", v, None if v is None else v <= 10.0))
+    v = at("ozz", 1000, "total_ms")
+    rows.append(("1,000 ozz-like characters < 35 ms (ozz-animation, one core)", v, None if v is None else v < 35.0))
+    for name in ("cesium", "ozz"):
+        v = at(name, 1000, "vertices_per_second")
+        rows.append((f"skinning >= 200 M vertices/s ({name}, 1,000)", None if v is None else v / 1e6,
+                     None if v is None else v >= 200e6))
+    for name, per in by.items():
+        costs = [r["per_character_us"] for n, r in per.items() if 100 <= n <= 10000]
+        if len(costs) >= 2:
+            spread = max(costs) / min(costs)
+            rows.append((f"per-character cost within 20% from 100 to 10,000 ({name})", spread, spread <= 1.2))
+    for n, r in by.get("mixed", {}).items():
+        if "mixed_over_alone" in r and n >= 100:
+            v = r["mixed_over_alone"]
+            rows.append((f"mixed crowd of {n} / same counts one model per world", v, v <= 1.05))
+    return [{"target": t, "value": v, "met": m} for t, v, m in rows]
 
 
 def _numba_threads():
     import numba
 
-    return {"threads": numba.get_num_threads(), "layer": numba.config.THREADING_LAYER}
+    try:
+        layer = numba.threading_layer()
+    except ValueError:  # no parallel kernel has run yet
+        layer = numba.config.THREADING_LAYER
+    return {"threads": numba.get_num_threads(), "layer": layer}
+
+
+def _load():
+    """The 1-minute load average (other work on the machine shows up here), None where unknown."""
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return None
+
+
+def _cpu_model() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=5, check=False).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name:"):
+                return line.split(":", 1)[1].strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return platform.processor()
 
 
 def format_table(report: dict) -> str:
-    stage_names = list(report["results"][0]["stages_ms"]) if report["results"] else []
-    head = ["N"] + stage_names + ["total ms", "us/char"]
-    rows = [head]
-    for r in report["results"]:
-        rows.append([str(r["n"])] + [f"{r['stages_ms'][s]:.3f}" for s in stage_names]
-                    + [f"{r['total_ms']:.3f}", f"{r['per_character_us']:.2f}"])
-    widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
-    lines = [f"{report['model']}: {report['joints']} joints, {report['vertices']} vertices, "
-             f"clips {report['clips'][0]} + {report['clips'][1]}; median ms per frame over {report['frames']} frames"]
-    for k, row in enumerate(rows):
-        lines.append("  ".join(cell.rjust(w) for cell, w in zip(row, widths)))
-        if k == 0:
-            lines.append("  ".join("-" * w for w in widths))
+    lines = []
+    for w in report["workloads"]:
+        stage_names = list(w["results"][0]["stages_ms"]) if w["results"] else []
+        short = [s.replace("apply_", "").replace("_effects", "").replace("_clips", "").replace("_layers", "")
+                 .replace("advance_", "").replace("_meshes", "") for s in stage_names]
+        head = ["N"] + short + ["total ms", "us/char", "Mvert/s", "before ms", "speedup", "naive x"]
+        rows = [head]
+        for r in w["results"]:
+            b = r.get("before")
+            vps = r.get("vertices_per_second")
+            rows.append([str(r["n"])] + [f"{r['stages_ms'][s]:.3f}" for s in stage_names]
+                        + [f"{r['total_ms']:.3f}", f"{r['per_character_us']:.2f}",
+                           f"{vps / 1e6:.0f}" if vps else "-", f"{b['total_ms']:.3f}" if b else "-",
+                           f"{r['speedup']:.2f}" if b and r.get("speedup") else "-",
+                           f"{r['naive']['ratio']:.0f}" if r.get("naive") and r["naive"]["ratio"] else "-"])
+        widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
+        lines.append(f"{w['name']}: {w['description']}; median ms per frame over {report['frames']} frames")
+        for k, row in enumerate(rows):
+            lines.append("  ".join(cell.rjust(wd) for cell, wd in zip(row, widths)))
+            if k == 0:
+                lines.append("  ".join("-" * wd for wd in widths))
+        lines.append("")
+    for key in ("bandwidth_start", "bandwidth_end"):
+        bw = report.get(key)
+        if bw:
+            lines.append(f"{key}: fill {bw['numba_fill_GBps']:.1f} GB/s, copy {bw['numba_copy_GBps']:.1f} GB/s "
+                         f"(numba), {bw['numpy_copy_GBps']:.1f} GB/s (numpy)")
+    for t in report.get("targets", ()):
+        v = t["value"]
+        lines.append(f"{'met    ' if t['met'] else 'NOT met' if t['met'] is False else 'n/a    '}  {t['target']}: "
+                     f"{'-' if v is None else f'{v:.3g}'}")
     return "\n".join(lines)
 
 
-def _machine() -> dict:
-    return {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
-            "python": platform.python_version(), "numba_threads": _numba_threads()}
+def plot(report: dict, path) -> None:
+    """Per-character cost and skinning throughput against crowd size, one line per workload."""
+    import matplotlib
 
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    for w in report["workloads"]:
+        rs = [r for r in w["results"] if r["n"] > 0]
+        line, = ax1.plot([r["n"] for r in rs], [r["per_character_us"] for r in rs], "o-", label=w["name"])
+        rb = [r for r in rs if "before" in r]
+        if rb:
+            ax1.plot([r["n"] for r in rb], [r["before"]["per_character_us"] for r in rb], "x--",
+                     color=line.get_color(), alpha=0.6, label=f"{w['name']} (before)")
+        ax2.plot([r["n"] for r in rs], [(r["vertices_per_second"] or 0) / 1e6 for r in rs], "o-",
+                 color=line.get_color(), label=w["name"])
+    ax1.set(xscale="log", yscale="log", xlabel="characters", ylabel="us per character per frame",
+            title="whole frame, per character")
+    ax2.set(xscale="log", xlabel="characters", ylabel="M skinned vertices / s", title="skinning throughput")
+    for ax in (ax1, ax2):
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    m = report["machine"]
+    fig.suptitle(f"oslecs bench: {m['cpu']}, {m['numba_threads']['threads']} numba threads "
+                 f"({m['numba_threads']['layer']})", fontsize=9)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"wrote {path}")
+
+
+def _machine() -> dict:
+    return {"platform": platform.platform(), "cpu": _cpu_model(), "cpus": os.cpu_count(),
+            "python": platform.python_version(), "numba_threads": _numba_threads()}
 
 _CORE = (  # name, parent, offset (metres, +Y up, +Z forward): 19 joints
     ("Hips", None, (0, 1.0, 0)), ("Spine", "Hips", (0, 0.12, 0)), ("Chest", "Spine", (0, 0.25, 0)),
@@ -290,25 +568,35 @@ def _write(report: dict, out: Path) -> None:
 
 
 def run_from_args(args) -> int:
-    from .formats import load
+    from .bench_workloads import workloads
 
     if getattr(args, "propagation", False):
-        if args.characters < 1 or args.frames < 1 or args.warmup < 0:
+        if args.characters < 1 or (args.frames or 60) < 1 or (args.warmup or 0) < 0:
             raise ApiError("bench: --characters and --frames must be >= 1, --warmup >= 0")
-        report = bench_propagation(args.joints, characters=args.characters, frames=args.frames,
-                                   warmup=args.warmup, seed=args.seed)
+        report = bench_propagation(args.joints, characters=args.characters, frames=args.frames or 60,
+                                   warmup=5 if args.warmup is None else args.warmup, seed=args.seed)
         print(format_propagation(report))
         _write(report, Path(args.out or "benchmarks/results/propagation.json"))
         return 0
-    path = args.model or default_model_path()
-    if path is None:
-        raise ApiError("bench: no --model given and ../shared/assets/gltf/khronos/Fox.glb not found "
-                       "(set OSLECS_ASSETS or pass --model)")
-    if any(n < 0 for n in args.sizes) or args.frames < 1 or args.warmup < 0:
+    quick = args.quick
+    sizes = args.sizes or list(QUICK_SIZES if quick else DEFAULT_SIZES)
+    frames = args.frames or (2 if quick else 20)
+    warmup = args.warmup if args.warmup is not None else (1 if quick else 3)
+    if any(n < 0 for n in sizes) or frames < 1 or warmup < 0:
         raise ApiError("bench: sizes must be >= 0, --frames >= 1, --warmup >= 0")
-    model = load(path)
-    report = bench_pipeline(model, args.sizes, clips=args.clips, frames=args.frames, warmup=args.warmup,
-                            seed=args.seed)
+    model = None
+    if args.model:
+        from .formats import load
+
+        model = load(args.model)
+    names = args.workloads or (["model"] if model is not None else (["ozz"] if quick else None))
+    chosen = workloads(names, model=model, clips=args.clips, seed=args.seed)
+    report = bench(chosen, sizes, frames=frames, warmup=warmup, seed=args.seed, before_max=args.before_max,
+                   naive_max=min(args.naive_max, 1) if quick else args.naive_max, naive_frames=1 if quick else 2,
+                   stream_mb=16 if quick else 256)
+    report["command"] = " ".join(["oslecs", *sys.argv[1:]]) if sys.argv and "bench" in sys.argv else None
     print(format_table(report))
     _write(report, Path(args.out or "benchmarks/results/pipeline.json"))
+    if not args.no_plot:
+        plot(report, Path(args.plot))
     return 0

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from systems.skinning import compact_influences, scratch_shape
+
 from .model import Model
 
 
@@ -22,6 +24,8 @@ class ModelRuntime:
     palette_joints : (P,) int32, palette_inverse_bind : (P, 3, 4) float32 (the last row is 0 0 0 1)
     bind_positions, bind_normals : (V, 3) float32
     influence_joints : (V, K) int32, influence_weights : (V, K) float32
+    skin_count : (V,) int32, skin_joints : (V, max(K, 4)) int32, skin_weights : (V, max(K, 4)) float32
+        the same influences with the zero weights left out (:func:`systems.skinning.compact_influences`)
     """
 
     def __init__(self, model: Model):
@@ -62,6 +66,9 @@ class ModelRuntime:
         self.bind_normals = np.ascontiguousarray(mesh.normals)
         self.influence_joints = np.ascontiguousarray(mesh.influence_joints)
         self.influence_weights = np.ascontiguousarray(mesh.influence_weights)
+        self.skin_count, self.skin_joints, self.skin_weights = compact_influences(self.influence_joints,
+                                                                                   self.influence_weights)
+        self._skin_scratch = None
         self.num_vertices = mesh.num_vertices
         self.num_palette = len(self.palette_joints)
         self.primitive_ranges = tuple((p.vertex_start, p.vertex_start + p.vertex_count) for p in mesh.primitives)
@@ -75,6 +82,15 @@ class ModelRuntime:
         self._reference_rows = {}
         for c in range(nc):
             self.reference_id(c, 0.0)
+
+    def skin_scratch(self) -> np.ndarray:
+        """Working memory of the skinning kernel (a few blocks' palettes), allocated on first use."""
+        if self._skin_scratch is None:
+            import numba
+
+            shape = scratch_shape(self.num_palette, 2 * numba.config.NUMBA_NUM_THREADS)
+            self._skin_scratch = np.zeros(shape, np.float32)
+        return self._skin_scratch
 
     def mask_id(self, mask) -> int:
         """Row of ``mask`` (a :class:`oslecs.masks.JointMask`) in :attr:`masks`, added on first use."""

@@ -7,7 +7,7 @@ import numpy as np
 
 def column_specs(layers: int, joints: int, palette: int, vertices: int) -> dict:
     """name -> (shape after the instance axis, dtype, initial value; None: identity matrix)."""
-    j, p, v = joints, palette, vertices
+    j, v = joints, vertices  # palette: no per-row column any more (skinning keeps it in scratch)
     return {
         # clock and layers
         "layer_clip": ((layers,), np.int32, -1),
@@ -33,8 +33,8 @@ def column_specs(layers: int, joints: int, palette: int, vertices: int) -> dict:
         "local_scale": ((j, 3), np.float32, 1.0),
         "placement": ((4, 4), np.float32, None),
         "model_matrices": ((j, 4, 4), np.float32, 0.0),
-        # skinning
-        "skin_matrices": ((p, 3, 4), np.float32, 0.0),
+        # skinned mesh (the skinning matrices live only in the skinning kernel's scratch)
+        "skin_enabled": ((), np.int8, 1),  # 0: not drawn, keep the last skinned mesh (skinning skipped)
         "vertices": ((v, 3), np.float32, 0.0),
         "normals": ((v, 3), np.float32, 0.0),
     }

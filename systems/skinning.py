@@ -1,4 +1,4 @@
-"""Stage 5: linear blend skinning of positions and normals through each character's palette."""
+"""Stage 5: linear blend skinning of positions and normals, the matrix palette fused into the vertex loop."""
 
 from __future__ import annotations
 
@@ -8,77 +8,191 @@ from numba import njit, prange
 from ._quat import JIT
 from .columns import live
 
+#: Characters skinned together: one SIMD lane each (two AVX2 / one AVX-512 register of float32).
+LANES = 16
+#: Vertices computed before they are copied out, character by character, in contiguous runs.
+RUN = 16
+
 
 def skin_meshes(table, dt: float = 0.0) -> None:
-    """Write ``skin_matrices (n, P, 3, 4)``, then ``vertices`` and ``normals (n, V, 3) float32``.
+    """Write ``vertices`` and ``normals (n, V, 3) float32`` from ``model_matrices (n, J, 4, 4)``.
 
-    ``skin[p] = model[palette_joints[p]] @ palette_inverse_bind[p]``; a vertex is
-    ``sum_k w_k skin[j_k] @ v`` with the blended matrix applied once per vertex; normals use the
-    blended matrix's 3x3 part and are renormalised (exact for rotations and uniform scale).
+    A vertex is ``sum_k w_k S[j_k] @ v`` with the skinning matrix
+    ``S[p] = model[palette_joints[p]] @ palette_inverse_bind[p]`` and the blended matrix applied
+    once per vertex; normals use the blended matrix's 3x3 part and are renormalised (exact for
+    rotations and uniform scale; a zero normal stays zero). Influences of weight 0 are skipped.
+
+    Rows whose ``skin_enabled (n,) int8`` is 0 (characters that will not be drawn) are skipped and
+    keep their last skinned mesh; with every row enabled (the default) nothing is skipped.
     """
-    model, skin, verts, normals = live(table, "skin_meshes", "model_matrices", "skin_matrices", "vertices",
-                                       "normals")
+    model, enabled, verts, normals = live(table, "skin_meshes", "model_matrices", "skin_enabled", "vertices",
+                                          "normals")
     rt = table.runtime
-    _palette(model, rt.palette_joints, rt.palette_inverse_bind, skin)
-    _skin(skin, rt.bind_positions, rt.bind_normals, rt.influence_joints, rt.influence_weights, verts, normals)
+    n, nv = verts.shape[:2]
+    rows = _ALL_ROWS if n == 0 or enabled.all() else np.flatnonzero(enabled).astype(np.int64)
+    _skin(model, rows, rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions, rt.bind_normals,
+          rt.skin_count, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), verts.reshape(n, 3 * nv),
+          normals.reshape(n, 3 * nv))
 
 
-@njit(parallel=True, **JIT)
-def _palette(model, palette_joints, inverse_bind, out):
-    n = model.shape[0]
-    for i in prange(n):
+_ALL_ROWS = np.full(1, -1, np.int64)  # rows argument of _skin meaning "every row, in order"
+
+
+
+def compact_influences(joints, weights):
+    """``(count (V,) int32, joints (V, K') int32, weights (V, K') float32)``, ``K' = max(K, 4)``.
+
+    Each vertex's nonzero influences moved to the front, in their order; the padding is joint 0,
+    weight 0 (never read: the kernel reads ``count[v]`` influences).
+    """
+    joints = np.asarray(joints)
+    weights = np.asarray(weights, np.float32)
+    v, k = joints.shape
+    nonzero = weights != 0
+    count = nonzero.sum(axis=1).astype(np.int32)
+    order = np.argsort(~nonzero, axis=1, kind="stable")
+    width = max(k, 4)
+    cj = np.zeros((v, width), np.int32)
+    cw = np.zeros((v, width), np.float32)
+    cj[:, :k] = np.take_along_axis(joints, order, axis=1)
+    cw[:, :k] = np.take_along_axis(weights, order, axis=1)
+    cj[:, :k][~np.take_along_axis(nonzero, order, axis=1)] = 0
+    return count, cj, cw
+
+
+def scratch_shape(palette: int, chunks: int) -> tuple:
+    """Per-chunk scratch of :func:`skin_meshes`: a transposed palette block, one blended matrix per
+    lane (vertices of more than four influences) and a run of outputs."""
+    return (chunks, (palette + 1) * 12 * LANES + RUN * 6 * LANES)
+
+
+# The kernel runs over blocks of LANES characters. A block's palette is stored transposed,
+# pal[p, e * LANES + b] (element e of character b's 3x4 matrix p), so the loops over b read
+# contiguous memory and compile to SIMD code; every index is a constant offset from a row view
+# (no wraparound select, no runtime alias checks between 48 separately strided accesses).
+# Lanes past the last character repeat it, so every character goes through the same code.
+
+
+@njit(inline="always", **JIT)
+def _mul(r, w, b):
+    return (w * r[b], w * r[LANES + b], w * r[2 * LANES + b], w * r[3 * LANES + b],
+            w * r[4 * LANES + b], w * r[5 * LANES + b], w * r[6 * LANES + b], w * r[7 * LANES + b],
+            w * r[8 * LANES + b], w * r[9 * LANES + b], w * r[10 * LANES + b], w * r[11 * LANES + b])
+
+
+@njit(inline="always", **JIT)
+def _mad(m, r, w, b):
+    return (m[0] + w * r[b], m[1] + w * r[LANES + b], m[2] + w * r[2 * LANES + b], m[3] + w * r[3 * LANES + b],
+            m[4] + w * r[4 * LANES + b], m[5] + w * r[5 * LANES + b], m[6] + w * r[6 * LANES + b],
+            m[7] + w * r[7 * LANES + b], m[8] + w * r[8 * LANES + b], m[9] + w * r[9 * LANES + b],
+            m[10] + w * r[10 * LANES + b], m[11] + w * r[11 * LANES + b])
+
+
+@njit(inline="always", **JIT)
+def _emit(m, px, py, pz, qx, qy, qz, out, o):
+    """Position and unit normal through the blended matrix ``m`` into ``out[o + c * LANES]``."""
+    out[o] = m[0] * px + m[1] * py + m[2] * pz + m[3]
+    out[o + LANES] = m[4] * px + m[5] * py + m[6] * pz + m[7]
+    out[o + 2 * LANES] = m[8] * px + m[9] * py + m[10] * pz + m[11]
+    nx = m[0] * qx + m[1] * qy + m[2] * qz
+    ny = m[4] * qx + m[5] * qy + m[6] * qz
+    nz = m[8] * qx + m[9] * qy + m[10] * qz
+    length2 = nx * nx + ny * ny + nz * nz
+    inv = np.float32(1.0) / np.sqrt(length2) if length2 > np.float32(0.0) else np.float32(0.0)
+    out[o + 3 * LANES] = nx * inv
+    out[o + 4 * LANES] = ny * inv
+    out[o + 5 * LANES] = nz * inv
+
+
+@njit(inline="always", **JIT)
+def _row(rows, k):
+    return k if rows[0] < 0 else rows[k]
+
+
+@njit(inline="always", **JIT)
+def _build_palette(model, rows, i0, nb, palette_joints, inverse_bind, pal):
+    for b in range(LANES):
+        i = _row(rows, i0 + min(b, nb - 1))
         for p in range(palette_joints.shape[0]):
             a = model[i, palette_joints[p]]
-            b = inverse_bind[p]
+            q = inverse_bind[p]
+            row = pal[p]
             for r in range(3):
                 a0, a1, a2, a3 = a[r, 0], a[r, 1], a[r, 2], a[r, 3]
-                out[i, p, r, 0] = a0 * b[0, 0] + a1 * b[1, 0] + a2 * b[2, 0]
-                out[i, p, r, 1] = a0 * b[0, 1] + a1 * b[1, 1] + a2 * b[2, 1]
-                out[i, p, r, 2] = a0 * b[0, 2] + a1 * b[1, 2] + a2 * b[2, 2]
-                out[i, p, r, 3] = a0 * b[0, 3] + a1 * b[1, 3] + a2 * b[2, 3] + a3
+                row[(4 * r) * LANES + b] = a0 * q[0, 0] + a1 * q[1, 0] + a2 * q[2, 0]
+                row[(4 * r + 1) * LANES + b] = a0 * q[0, 1] + a1 * q[1, 1] + a2 * q[2, 1]
+                row[(4 * r + 2) * LANES + b] = a0 * q[0, 2] + a1 * q[1, 2] + a2 * q[2, 2]
+                row[(4 * r + 3) * LANES + b] = a0 * q[0, 3] + a1 * q[1, 3] + a2 * q[2, 3] + a3
+
+
+@njit(inline="always", **JIT)
+def _skin_vertex(pal, count, joints, weights, v, px, py, pz, qx, qy, qz, acc, out, o):
+    """One vertex for the LANES characters of a block; one SIMD loop per influence count."""
+    k = count[v]
+    if k == 1:
+        r0, w0 = pal[joints[v, 0]], weights[v, 0]
+        for b in range(LANES):
+            _emit(_mul(r0, w0, b), px, py, pz, qx, qy, qz, out, o + b)
+    elif k == 2:
+        r0, w0, r1, w1 = pal[joints[v, 0]], weights[v, 0], pal[joints[v, 1]], weights[v, 1]
+        for b in range(LANES):
+            _emit(_mad(_mul(r0, w0, b), r1, w1, b), px, py, pz, qx, qy, qz, out, o + b)
+    elif k == 3:
+        r0, w0, r1, w1 = pal[joints[v, 0]], weights[v, 0], pal[joints[v, 1]], weights[v, 1]
+        r2, w2 = pal[joints[v, 2]], weights[v, 2]
+        for b in range(LANES):
+            _emit(_mad(_mad(_mul(r0, w0, b), r1, w1, b), r2, w2, b), px, py, pz, qx, qy, qz, out, o + b)
+    elif k == 4:
+        r0, w0, r1, w1 = pal[joints[v, 0]], weights[v, 0], pal[joints[v, 1]], weights[v, 1]
+        r2, w2, r3, w3 = pal[joints[v, 2]], weights[v, 2], pal[joints[v, 3]], weights[v, 3]
+        for b in range(LANES):
+            _emit(_mad(_mad(_mad(_mul(r0, w0, b), r1, w1, b), r2, w2, b), r3, w3, b), px, py, pz, qx, qy, qz,
+                  out, o + b)
+    elif k == 0:
+        zero = np.float32(0.0)
+        m = (zero, zero, zero, zero, zero, zero, zero, zero, zero, zero, zero, zero)
+        for b in range(LANES):
+            _emit(m, px, py, pz, qx, qy, qz, out, o + b)
+    else:  # more than four: accumulate the blended matrices in acc, one SIMD loop per influence
+        r0, w0 = pal[joints[v, 0]], weights[v, 0]
+        for e in range(12 * LANES):
+            acc[e] = w0 * r0[e]
+        for kk in range(1, k):
+            r, w = pal[joints[v, kk]], weights[v, kk]
+            for e in range(12 * LANES):
+                acc[e] += w * r[e]
+        for b in range(LANES):
+            _emit(_mul(acc, np.float32(1.0), b), px, py, pz, qx, qy, qz, out, o + b)
 
 
 @njit(parallel=True, **JIT)
-def _skin(skin, positions, normals, joints, weights, out_pos, out_nrm):
-    # float32 throughout and no branch on zero weights: padded influences cost a multiply-add.
-    n = skin.shape[0]
-    nv, nk = joints.shape
-    zero = np.float32(0.0)
-    for i in prange(n):
-        pal = skin[i]
-        op = out_pos[i]
-        on = out_nrm[i]
-        for v in range(nv):
-            w = weights[v, 0]
-            b = pal[joints[v, 0]]
-            m00, m01, m02, m03 = w * b[0, 0], w * b[0, 1], w * b[0, 2], w * b[0, 3]
-            m10, m11, m12, m13 = w * b[1, 0], w * b[1, 1], w * b[1, 2], w * b[1, 3]
-            m20, m21, m22, m23 = w * b[2, 0], w * b[2, 1], w * b[2, 2], w * b[2, 3]
-            for k in range(1, nk):
-                w = weights[v, k]
-                b = pal[joints[v, k]]
-                m00 += w * b[0, 0]
-                m01 += w * b[0, 1]
-                m02 += w * b[0, 2]
-                m03 += w * b[0, 3]
-                m10 += w * b[1, 0]
-                m11 += w * b[1, 1]
-                m12 += w * b[1, 2]
-                m13 += w * b[1, 3]
-                m20 += w * b[2, 0]
-                m21 += w * b[2, 1]
-                m22 += w * b[2, 2]
-                m23 += w * b[2, 3]
-            x, y, z = positions[v, 0], positions[v, 1], positions[v, 2]
-            op[v, 0] = m00 * x + m01 * y + m02 * z + m03
-            op[v, 1] = m10 * x + m11 * y + m12 * z + m13
-            op[v, 2] = m20 * x + m21 * y + m22 * z + m23
-            x, y, z = normals[v, 0], normals[v, 1], normals[v, 2]
-            nx = m00 * x + m01 * y + m02 * z
-            ny = m10 * x + m11 * y + m12 * z
-            nz = m20 * x + m21 * y + m22 * z
-            length2 = nx * nx + ny * ny + nz * nz
-            inv = np.float32(1.0) / np.sqrt(length2) if length2 > zero else zero
-            on[v, 0] = nx * inv
-            on[v, 1] = ny * inv
-            on[v, 2] = nz * inv
+def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, joints, weights, scratch,
+          out_pos, out_nrm):
+    n = model.shape[0] if rows[0] < 0 else rows.shape[0]
+    nv = positions.shape[0]
+    npal = palette_joints.shape[0]
+    blocks = (n + LANES - 1) // LANES
+    chunks = scratch.shape[0]
+    for c in prange(chunks):
+        work = scratch[c]
+        pal = work[: npal * 12 * LANES].reshape((npal, 12 * LANES))
+        acc = work[npal * 12 * LANES: (npal + 1) * 12 * LANES]
+        out = work[(npal + 1) * 12 * LANES: (npal + 1) * 12 * LANES + RUN * 6 * LANES]
+        for blk in range(c * blocks // chunks, (c + 1) * blocks // chunks):
+            i0 = blk * LANES
+            nb = min(LANES, n - i0)
+            _build_palette(model, rows, i0, nb, palette_joints, inverse_bind, pal)
+            for v0 in range(0, nv, RUN):
+                nr = min(RUN, nv - v0)
+                for r in range(nr):
+                    v = v0 + r
+                    _skin_vertex(pal, count, joints, weights, v, positions[v, 0], positions[v, 1], positions[v, 2],
+                                 normals[v, 0], normals[v, 1], normals[v, 2], acc, out, r * 6 * LANES)
+                for b in range(nb):  # copy out: one contiguous run per character
+                    i = _row(rows, i0 + b)
+                    dp = out_pos[i]
+                    dn = out_nrm[i]
+                    for r in range(nr):
+                        for d in range(3):
+                            dp[3 * (v0 + r) + d] = out[(6 * r + d) * LANES + b]
+                            dn[3 * (v0 + r) + d] = out[(6 * r + 3 + d) * LANES + b]

@@ -1,29 +1,88 @@
-"""The benchmark harness runs end to end and writes its JSON (timings are not asserted)."""
+"""The benchmark harness runs end to end and writes its JSON and plot (timings are not asserted)."""
 
 import json
 
-from oslecs.bench import bench_pipeline, format_table
+import numpy as np
+
+from oslecs.bench import bench, bench_pipeline, format_table, stream
+from oslecs.bench_reference import NaivePipeline
+from oslecs.bench_workloads import Group, Workload, build_world, ozz_like_model, split, workloads
 from oslecs.cli import main
 from tests.shared import asset
 from tests.synth import random_model
 
+STAGES = {"advance_clocks", "sample_clips", "blend_layers", "apply_pre_effects", "local_to_model",
+          "apply_post_effects", "skin_meshes"}
+
 
 def test_bench_pipeline_report_shape():
     model = random_model(0, clips=2)
-    report = bench_pipeline(model, [0, 1, 5], frames=2, warmup=1)
-    assert [r["n"] for r in report["results"]] == [0, 1, 5]
-    assert set(report["results"][1]["stages_ms"]) == {"advance_clocks", "sample_clips", "blend_layers",
-                                                      "apply_pre_effects", "local_to_model", "apply_post_effects",
-                                                      "skin_meshes"}
-    assert "skin_meshes" in format_table(report)
+    report = bench_pipeline(model, [0, 1, 5], frames=2, warmup=1, naive_max=1, naive_frames=1, stream_mb=1)
+    (w,) = report["workloads"]
+    assert [r["n"] for r in w["results"]] == [0, 1, 5]
+    r = w["results"][1]
+    assert set(r["stages_ms"]) == STAGES and set(r["before"]["stages_ms"]) == STAGES
+    assert r["memory"]["output_bytes_per_character"] == model.mesh.num_vertices * 24
+    assert r["memory"]["state_bytes_per_character"] > 0
+    assert r["naive"]["max_vertex_difference"] < 1e-3
+    assert "naive" not in w["results"][2] and r["fill_ms"] >= 0
+    assert {"numba_fill_GBps", "numba_copy_GBps", "numpy_copy_GBps"} <= set(report["bandwidth_start"])
+    assert "skin" in format_table(report)
 
 
-def test_bench_cli_writes_json(tmp_path, capsys):
+def test_ozz_like_model_shape():
+    m = ozz_like_model(0)
+    assert m.skeleton.num_joints == 67 and m.mesh.num_vertices == 3934 and m.mesh.max_influences == 4
+    assert np.all(m.mesh.influence_weights > 0) and set(m.clips) == {"walk", "run"}
+    np.testing.assert_allclose(m.mesh.influence_weights.sum(axis=1), 1.0, rtol=1e-5)
+
+
+def test_split_and_mixed_world():
+    small = ozz_like_model(1, joints=25, vertices=50, influences=2)
+    big = ozz_like_model(2, joints=31, vertices=80)
+    wl = Workload("mixed", "", [Group(small, ("walk", "run"), 0.5), Group(big, ("walk",), 0.5, effects=True)])
+    assert split(5, wl.groups) == [3, 2] and sum(split(1001, wl.groups)) == 1001
+    _, tables = build_world(wl, 7, seed=3)
+    assert [t.count for t in tables] == [4, 3] and len(tables[1].effects) == 2
+    report = bench([wl], [4], frames=1, warmup=0, naive_max=4, naive_frames=1, stream_mb=1)
+    r = report["workloads"][0]["results"][0]
+    assert set(r["alone_total_ms"]) == {small.name, big.name} and r["mixed_over_alone"] > 0
+    assert r["naive"]["max_vertex_difference"] < 1e-3  # effects included
+
+
+def test_naive_pipeline_matches_the_kernels_over_frames():
+    wl = workloads(["ozz"])[0]
+    world, (table,) = build_world(wl, 3, seed=1)
+    naive = NaivePipeline(table)
+    for _ in range(3):
+        world.step(0.05)
+        naive.step(0.05, world.time)
+    np.testing.assert_allclose(world.vertices(table.model), naive.vertices, atol=2e-4)
+    np.testing.assert_allclose(world.normals(table.model), naive.normals, atol=2e-3)
+
+
+def test_stream_reports_bandwidth():
+    bw = stream(1, repeats=2)
+    assert bw["numba_copy_GBps"] > 0 and bw["megabytes"] == 1
+
+
+def test_bench_cli_writes_json_and_plot(tmp_path, capsys):
     out = tmp_path / "r" / "bench.json"
+    png = tmp_path / "p" / "scaling.png"
     path = asset("gltf/khronos/Fox.glb")
-    assert main(["bench", "--model", str(path), "--clips", "Walk", "Run", "--sizes", "2", "--frames", "2",
-                 "--warmup", "1", "--out", str(out)]) == 0
+    assert main(["bench", "--model", str(path), "--clips", "Walk", "Run", "--quick", "--sizes", "2",
+                 "--out", str(out), "--plot", str(png)]) == 0
     report = json.loads(out.read_text())
-    assert report["model"] == "Fox" and report["clips"] == ["Walk", "Run"]
+    (w,) = report["workloads"]
+    assert w["name"] == "model" and w["models"][0]["name"] == "Fox" and w["models"][0]["clips"] == ["Walk", "Run"]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["bench", "--model", str(path), "--clips", "Walk", "Nope", "--out", str(out)]) == 2
     assert "Nope" in capsys.readouterr().err
+
+
+def test_bench_quick_default_is_synthetic(tmp_path):
+    out = tmp_path / "q.json"
+    assert main(["bench", "--quick", "--sizes", "1", "--out", str(out), "--no-plot"]) == 0
+    report = json.loads(out.read_text())
+    assert [w["name"] for w in report["workloads"]] == ["ozz"]
+    assert {t["target"] for t in report["targets"]}
