@@ -302,6 +302,20 @@ class World(LayerControl, AttachmentControl):
                 return
         raise ApiError("remove_effect: that effect group is not in this world")
 
+    def set_skinning(self, ids, enabled) -> None:
+        """Turn skinning on or off per character (e.g. off for characters that will not be drawn).
+
+        A character with skinning off keeps the vertices and normals of its last skinned frame;
+        its joints are still animated. ``enabled`` is a bool or one bool per id. With every
+        character on (the default) results are exactly those of a world that never used this.
+        """
+        ids = self._check_ids(ids)
+        flags = np.broadcast_to(np.asarray(enabled, dtype=bool), ids.shape)
+        for slot in np.unique(self._entity_table[ids]):
+            sel = self._entity_table[ids] == slot
+            table = self._table_list[int(slot)]
+            table.columns["skin_enabled"][self._entity_row[ids[sel]]] = flags[sel]
+
     # -- reads -------------------------------------------------------------------------------
     def _column(self, model, name):
         t = self.table(model)

@@ -79,3 +79,23 @@ def test_evaluate_rest_pose_and_clamping():
     end = evaluate(model, "c0", dur)
     np.testing.assert_array_equal(late.joint_world_matrices, end.joint_world_matrices)
     assert [len(v) for v in rest.vertices] == [p.vertex_count for p in model.mesh.primitives]
+
+
+def test_set_skinning_freezes_the_mesh_of_skipped_characters():
+    model = random_model(6)
+    world = World()
+    ids = world.spawn(model, 4, clip="c0")
+    world.step(0.1)
+    before = world.vertices(model).copy()
+    world.set_skinning(ids[[1, 3]], False)
+    world.step(0.3)
+    after = world.vertices(model)
+    np.testing.assert_array_equal(after[[1, 3]], before[[1, 3]])
+    assert np.abs(after[[0, 2]] - before[[0, 2]]).max() > 1e-4
+    world.set_skinning(ids, [True] * 4)
+    world.step(0.0)
+    reference = World()
+    reference.spawn(model, 1, clip="c0", time=0.4)
+    np.testing.assert_allclose(world.vertices(model)[1], reference.vertices(model)[0], atol=1e-5)
+    with pytest.raises(ApiError):
+        world.set_skinning([99], True)
