@@ -29,3 +29,24 @@ def reference(relpath: str) -> dict:
         pytest.skip(f"reference {path} not found (set OSLECS_SHARED)")
     with open(path) as f:
         return json.load(f)
+
+
+def _numpy_evaluator(model, clip_name, t):
+    from tests.npref import evaluate_numpy
+
+    return evaluate_numpy(model, clip_name, t)
+
+
+def _oslecs_evaluator(model, clip_name, t):
+    import numpy as np
+
+    import oslecs
+
+    pose = oslecs.evaluate(model, clip_name, t)
+    return pose.joint_world_matrices, np.concatenate(pose.vertices), np.concatenate(pose.normals)
+
+
+#: Reference tests run twice: through the slow numpy evaluator (is the loader right?) and through
+#: ``oslecs.evaluate``, the crowd code path (are the systems right?). Each evaluator is
+#: ``evaluate(model, clip, t) -> (world (J, 4, 4), vertices (V, 3), normals (V, 3))``.
+EVALUATORS = pytest.mark.parametrize("evaluate", [_numpy_evaluator, _oslecs_evaluator], ids=["numpy", "oslecs"])

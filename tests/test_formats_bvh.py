@@ -11,7 +11,7 @@ import oslecs
 from oslecs import FormatError, FormatWarning
 from oslecs.model import ROTATION, TRANSLATION
 from tests.npref import evaluate_numpy
-from tests.shared import asset, reference
+from tests.shared import EVALUATORS, asset, reference
 
 BVH_FILES = [
     "bvh/cmu_3dsmax/131_01.bvh",
@@ -63,16 +63,7 @@ def check_bvh_against_reference(relpath, evaluate):
             f"{want[worst]} (|diff| {err[worst]:.2e})")
 
 
-def _numpy_evaluator(model, clip_name, t):
-    return evaluate_numpy(model, clip_name, t)
-
-
-def _oslecs_evaluator(model, clip_name, t):
-    pose = oslecs.evaluate(model, clip_name, t)
-    return pose.joint_world_matrices, np.concatenate(pose.vertices)
-
-
-@pytest.mark.parametrize("evaluate", [_numpy_evaluator, _oslecs_evaluator], ids=["numpy", "oslecs"])
+@EVALUATORS
 @pytest.mark.parametrize("relpath", BVH_FILES)
 def test_reference(relpath, evaluate):
     check_bvh_against_reference(relpath, evaluate)

@@ -18,7 +18,7 @@ from oslecs.formats.gltf_accessors import Accessors
 from oslecs.transforms import compose_trs, quat_from_axis_angle
 
 from .npref import evaluate_numpy
-from .shared import asset, reference
+from .shared import EVALUATORS, asset, reference
 
 GLTF_ASSETS = [
     "gltf/khronos/CesiumMan.glb",
@@ -94,16 +94,7 @@ def check_gltf_against_reference(relpath, evaluate):
     return errors
 
 
-def _evaluate_numpy(model, clip_name, t):
-    return evaluate_numpy(model, clip_name, t)
-
-
-def _evaluate_oslecs(model, clip_name, t):
-    pose = oslecs.evaluate(model, clip_name, t)
-    return pose.joint_world_matrices, np.concatenate(pose.vertices)
-
-
-@pytest.mark.parametrize("evaluate", [_evaluate_numpy, _evaluate_oslecs], ids=["numpy", "oslecs"])
+@EVALUATORS
 @pytest.mark.parametrize("relpath", GLTF_ASSETS)
 def test_against_three_reference(relpath, evaluate):
     check_gltf_against_reference(relpath, evaluate)

@@ -11,14 +11,9 @@ from oslecs.formats import md5
 from oslecs.model import COMPONENT_BITS, ROTATION, TRANSLATION
 from oslecs.transforms import quat_normalize, quat_to_matrix
 from tests.npref import evaluate_numpy
-from tests.shared import asset, reference
+from tests.shared import EVALUATORS, asset, reference
 
 TOL = 1e-3  # file units (Bob is about 67 units tall; the reference is assimp's float32)
-
-
-def numpy_evaluator(model, clip_name, t):
-    world, verts, normals = evaluate_numpy(model, clip_name, t)
-    return world, verts, normals
 
 
 def _key_at(clip, joint, channel, frame):
@@ -88,12 +83,6 @@ def check_md5_against_reference(relpath, evaluate):
 # --- reference tests ---------------------------------------------------------------------------
 
 
-def oslecs_evaluator(model, clip_name, t):
-    pose = oslecs.evaluate(model, clip_name, t)
-    return pose.joint_world_matrices, np.concatenate(pose.vertices), np.concatenate(pose.normals)
-
-
-EVALUATORS = pytest.mark.parametrize("evaluate", [numpy_evaluator, oslecs_evaluator], ids=["numpy", "oslecs"])
 
 
 @EVALUATORS
