@@ -134,7 +134,10 @@ def test_internal_error_exits_1(tmp_path, monkeypatch, capsys):
 
 @pytest.mark.parametrize("path", sorted(SCENES.glob("*.toml")), ids=lambda p: p.name)
 def test_every_shipped_scene_validates(path, capsys):
-    text = path.read_text()
-    if "procedural:" not in text and not ASSETS.is_dir():
+    import tomllib
+
+    models = tomllib.loads(path.read_text()).get("models", {}).values()
+    needs_assets = any(not m["path"].startswith("procedural:") or m.get("retarget") for m in models)
+    if needs_assets and not ASSETS.is_dir():
         pytest.skip(f"{path.name} uses the shared assets, not found under {ASSETS}")
     assert main(["validate", str(path), "--assets", str(ASSETS)]) == 0, capsys.readouterr().err
