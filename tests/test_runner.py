@@ -141,3 +141,11 @@ def test_every_shipped_scene_validates(path, capsys):
     if needs_assets and not ASSETS.is_dir():
         pytest.skip(f"{path.name} uses the shared assets, not found under {ASSETS}")
     assert main(["validate", str(path), "--assets", str(ASSETS)]) == 0, capsys.readouterr().err
+
+
+def test_progress_bar_and_summary_when_not_quiet(tmp_path, capsys):
+    out = tmp_path / "p.gif"
+    assert main(["run", str(scene(tmp_path)), "--out", str(out), "--frames", "0:3"]) == 0
+    captured = capsys.readouterr()
+    assert "3/3" in captured.err  # the progress bar's frames done
+    assert "wrote" in captured.out and "animation" in captured.out and "rendering" in captured.out
