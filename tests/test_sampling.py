@@ -91,3 +91,30 @@ def test_step_holds_and_cubic_hits_keys():
     t, _, _ = sampled_layer(model, "c", np.array([0.0, 0.5, 1.0]))
     # p(s) = (s^3 - 2 s^2 + s) * 3 + (-2 s^3 + 3 s^2) * 1, at s = 0.5: 0.125 * 3 + 0.5
     np.testing.assert_allclose(t[:, 0, 0], [0.0, 0.875, 1.0], atol=1e-6)
+
+
+@pytest.mark.parametrize("spacing", ["uniform", "uneven", "clustered"])
+def test_segment_finds_the_key_before_t_like_searchsorted(spacing):
+    from systems.sampling import _segment
+
+    rng = np.random.default_rng(7)
+    n = 50
+    if spacing == "uniform":
+        times = (np.arange(n) / 24.0 + 1 / 24).astype(np.float32)
+    elif spacing == "uneven":
+        times = np.cumsum(rng.uniform(0.01, 0.3, n)).astype(np.float32)
+    else:
+        times = np.sort(np.concatenate([rng.uniform(0, 0.1, n - 5), rng.uniform(5, 6, 5)])).astype(np.float32)
+        times = np.unique(times)
+    padded = np.concatenate([np.zeros(3, np.float32), times])  # the track starts at k0 = 3
+    ts = np.concatenate([times.astype(np.float64), rng.uniform(times[0] - 1, times[-1] + 1, 500),
+                         np.nextafter(times.astype(np.float64), np.inf)])
+    for t in ts:
+        k, s = _segment(padded, 3, len(times), t)
+        if t <= times[0]:
+            assert (k, s) == (0, 0.0)
+        elif t >= times[-1]:
+            assert (k, s) == (len(times) - 1, 0.0)
+        else:
+            want = int(np.searchsorted(times, t, side="right") - 1)
+            assert k == want and 0.0 <= s < 1.0, (t, k, want)
