@@ -698,3 +698,13 @@ def test_wrong_json_types_give_format_errors(tmp_path):
                 # a specific check caught it (with a JSON path), not the loader's catch-all
                 assert "malformed glTF document" not in str(e), (where, bad, str(e))
     assert n > 300
+
+
+def test_nodes_named_like_bones_do_not_shadow_the_bones():
+    robot = oslecs.load(asset("gltf/quaternius/robot.glb"))
+    sk = robot.skeleton
+    bones = set(robot.mesh.palette_joints.tolist())
+    for name in ("Shoulder.R", "Torso", "Head", "Foot.L"):
+        assert sk.index(name) in bones  # the name finds the skin joint
+    renamed = [n for n in sk.names if "@node" in n]
+    assert len(renamed) == 8 and all(sk.index(n) not in bones for n in renamed)

@@ -33,6 +33,7 @@ def test_masked_wave_takes_the_arm_exactly_and_leaves_the_walk_exactly():
     model = robot()
     sk = model.skeleton
     arm = JointMask.subtree(sk, "Shoulder.R")
+    assert {"UpperArm.R", "LowerArm.R", "Palm2.R"} <= {sk.names[j] for j in np.flatnonzero(arm.weights)}
     world = World()
     times = np.array([0.1, 0.35, 0.8])
     ids = world.spawn(model, 3, clip="Robot_Walking", time=times, speed=0.0)

@@ -278,6 +278,16 @@ def _build_skeleton(path, doc, acc):
                 bound[j] = True
         palettes.append((start, jidx, ibm))
         start += len(joints)
+    # A mesh node named like a bone (robot.glb: "Torso" the node and "Torso" the joint) would
+    # shadow the bone in every name lookup (masks, effects, attachments, scenes): where a name is
+    # shared by skin joints and other nodes, the other nodes become "<name>@node<index>".
+    counts = {}
+    for name in names:
+        counts[name] = counts.get(name, 0) + 1
+    bone_names = {names[j] for j in range(n) if bound[j]}
+    for j in range(n):
+        if counts[names[j]] > 1 and not bound[j] and names[j] in bone_names:
+            names[j] = f"{names[j]}@node{order[j]}"
     try:
         skeleton = Skeleton(names=tuple(names), parents=parents, rest_translation=t, rest_rotation=q,
                             rest_scale=s, inverse_bind=inverse_bind)
