@@ -14,7 +14,7 @@ import numpy as np
 from .errors import ApiError
 from .masks import JointMask
 from .placement import UP_ROTATIONS, headings, placement_matrices, positions
-from .random import Choice, Normal, Uniform, uniform01
+from .random import Choice, Normal, Uniform, draw_value, uniform01
 from .scene import Scene
 from .world import World
 
@@ -37,20 +37,14 @@ def distribution(spec):
 
 def draw(spec, seed, stream, keys) -> np.ndarray:
     """Per-character values ``(n,)`` of a scene number/distribution."""
-    d = distribution(spec)
-    if isinstance(d, (int, float)):
-        return np.full(len(keys), float(d))
-    return np.asarray(d.draw(seed, stream, keys), dtype=np.float64)
+    return draw_value(distribution(spec), seed, stream, keys)[:, 0]
 
 
 def _choose(spec, seed, stream, keys) -> list:
     """Per-character picks of a {choice = [...]} over arbitrary items (clip names, colours)."""
     items = spec["args"]
-    w = np.asarray(spec.get("weights") or [1.0] * len(items), dtype=np.float64)
-    cum = np.cumsum(w / w.sum())
-    u = uniform01(seed, stream, keys)
-    idx = np.minimum(np.searchsorted(cum, u, side="right"), len(items) - 1)
-    return [items[k] for k in idx]
+    idx = Choice(tuple(range(len(items))), weights=spec.get("weights")).draw(seed, stream, keys)
+    return [items[int(k)] for k in idx]
 
 
 @dataclass

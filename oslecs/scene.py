@@ -12,10 +12,10 @@ from pathlib import Path
 from .errors import FormatError, OslecsError
 from .props import PROCEDURAL_PROPS
 from .schema import Problem, validate
+from .video import WRITER_EXTENSIONS
 from .scene_schema import SCENE
 
 PROCEDURAL = {"procedural:humanoid"} | {f"procedural:{name}" for name in PROCEDURAL_PROPS}
-OUTPUT_KINDS = {".mp4": "mp4", ".m4v": "mp4", ".gif": "gif", "": "png"}
 
 
 class SceneError(OslecsError, ValueError):
@@ -223,7 +223,7 @@ def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> Non
             scene.models[name] = model
     out = data["output"]
     ext = Path(out["path"]).suffix.lower()
-    if ext not in OUTPUT_KINDS:
+    if ext not in WRITER_EXTENSIONS:
         problems.append(Problem("output.path", f"unknown output type {ext!r}; expected .mp4, .gif or a folder name (PNG frames)"))
     w, h = out["resolution"]
     if w != int(w) or h != int(h) or w < 16 or h < 16:

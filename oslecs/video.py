@@ -282,6 +282,8 @@ class GifWriter(FrameWriter):
 
 
 _WRITERS = {".mp4": Mp4Writer, ".m4v": Mp4Writer, ".gif": GifWriter, "": PngSequenceWriter}
+#: Output extensions :func:`open_writer` accepts ("" is a folder of PNG frames).
+WRITER_EXTENSIONS = tuple(_WRITERS)
 
 
 def open_writer(path, *, fps: float = 30.0, **options) -> FrameWriter:
