@@ -68,16 +68,6 @@ class LayerControl:
     an optional phase-sync group, and a weight fade.
     """
 
-    def _layer_table(self, ids, what):
-        ids = self._check_ids(ids)
-        slots = np.unique(self._entity_table[ids])
-        if len(slots) > 1:
-            raise ApiError(f"{what}: ids must all belong to one model")
-        if len(ids) == 0:
-            return ids, None, None
-        table = self._table_list[int(slots[0])]
-        return ids, table, self._entity_row[ids]
-
     @staticmethod
     def _layer_index(table, layer, what):
         if isinstance(layer, bool) or not isinstance(layer, (int, np.integer)) or layer < 0:
@@ -97,7 +87,7 @@ class LayerControl:
         ``weight`` stops a running fade. Layers beyond the current count are added, empty.
         Takes effect at the next :meth:`step`.
         """
-        ids, table, rows = self._layer_table(ids, "set_layer")
+        ids, table, rows = self._one_model(ids, "set_layer")
         if table is None:
             return
         layer = self._layer_index(table, layer, "set_layer")
@@ -154,7 +144,7 @@ class LayerControl:
 
     def layer_state(self, ids, layer: int) -> dict:
         """Current clip names, times, weights and fade rates of one layer, for inspection."""
-        ids, table, rows = self._layer_table(ids, "layer_state")
+        ids, table, rows = self._one_model(ids, "layer_state")
         if table is None or layer >= table.layers:
             return {}
         c = table.columns
@@ -177,7 +167,7 @@ class LayerControl:
         given), so walk to run in 0.3 s keeps the feet in step. Can be started at any time, even
         during another fade.
         """
-        ids, table, rows = self._layer_table(ids, "crossfade")
+        ids, table, rows = self._one_model(ids, "crossfade")
         if table is None:
             return
         layer = self._layer_index(table, layer, "crossfade")
@@ -226,7 +216,7 @@ class LayerControl:
         mask gives the action priority on the masked joints and leaves the others exactly as the
         layers below have them.
         """
-        ids, table, rows = self._layer_table(ids, "play")
+        ids, table, rows = self._one_model(ids, "play")
         if table is None:
             return -1
         for name, v in (("fade_in", fade_in), ("fade_out", fade_out)):

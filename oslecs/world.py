@@ -279,17 +279,15 @@ class World(LayerControl, AttachmentControl):
         """
         from .effects import create_group
 
-        ids = self._check_ids(ids)
-        slots = np.unique(self._entity_table[ids])
-        if len(slots) != 1:
+        ids, table, rows = self._one_model(ids, "add_effect")
+        if table is None:
             raise ApiError("add_effect: ids must be one or more characters of one model")
-        table = self._table_list[int(slots[0])]
         if isinstance(kind, str):
             kinds = self.effect_kinds()
             if kind not in kinds:
                 raise ApiError(f"add_effect: unknown effect {kind!r}; known: {', '.join(sorted(kinds))}")
             kind = kinds[kind]
-        group = create_group(kind, table.model, ids, self._entity_row[ids], joints=joints, seed=seed, keys=keys,
+        group = create_group(kind, table.model, ids, rows, joints=joints, seed=seed, keys=keys,
                              params=params)
         table.effects.append(group)
         return group
@@ -369,6 +367,16 @@ class World(LayerControl, AttachmentControl):
             arr = np.full(new, -1, np.int64)
             arr[: len(old)] = old
             setattr(self, name, arr)
+
+    def _one_model(self, ids, what):
+        """``(ids, table, rows)`` for characters of one model; ``table`` is None for no ids."""
+        ids = self._check_ids(ids)
+        slots = np.unique(self._entity_table[ids])
+        if len(slots) > 1:
+            raise ApiError(f"{what}: ids must all belong to one model")
+        if len(ids) == 0:
+            return ids, None, None
+        return ids, self._table_list[int(slots[0])], self._entity_row[ids]
 
     def _check_ids(self, ids) -> np.ndarray:
         ids = np.asarray(ids)
