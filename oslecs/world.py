@@ -45,18 +45,25 @@ class Table:
         self.time = 0.0  # world time in seconds, as of the last step
         self._reserve(_MIN_CAPACITY)
 
-    def _allocate(self, capacity: int, layers: int) -> dict:
-        cols = {}
+    def _specs(self, layers: int) -> dict:
         rt = self.runtime
-        for name, (shape, dtype, fill) in column_specs(layers, rt.num_joints, rt.num_palette,
-                                                        rt.num_vertices).items():
-            arr = np.zeros((capacity,) + shape, dtype=dtype)
+        return column_specs(layers, rt.num_joints, rt.num_palette, rt.num_vertices)
+
+    def _allocate(self, capacity: int, layers: int) -> dict:
+        # np.zeros: pages of unused capacity stay uncommitted; only non-zero initial values are written
+        cols = {}
+        for name, (shape, dtype, fill) in self._specs(layers).items():
+            arr = cols[name] = np.zeros((capacity,) + shape, dtype=dtype)
             if fill is None:
                 arr[:] = np.eye(4, dtype=dtype)
             elif fill != 0:
                 arr[:] = fill
-            cols[name] = arr
         return cols
+
+    def reset(self, columns: dict, start: int, stop: int) -> None:
+        """Give rows ``start:stop`` of ``columns`` their initial values (in place, no allocation)."""
+        for name, (_, dtype, fill) in self._specs(columns["layer_clip"].shape[1]).items():
+            columns[name][start:stop] = np.eye(4, dtype=dtype) if fill is None else fill
 
     def _reserve(self, capacity: int, layers: int | None = None) -> None:
         layers = self.layers if layers is None else layers
@@ -180,9 +187,7 @@ class World(LayerControl, AttachmentControl):
         if stop > table.capacity:
             table._reserve(max(stop, 2 * table.capacity))
         c = table.columns
-        fresh = table._allocate(count, table.layers)
-        for name, arr in fresh.items():
-            c[name][start:stop] = arr
+        table.reset(c, start, stop)
         c["layer_clip"][start:stop, 0] = clip_id
         c["layer_time"][start:stop, 0] = times
         c["layer_speed"][start:stop, 0] = speeds
