@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import difflib
 import os
 import re
 import tomllib
@@ -11,7 +10,7 @@ from pathlib import Path
 
 from .errors import FormatError, OslecsError
 from .props import PROCEDURAL_PROPS
-from .schema import Problem, validate
+from .schema import Problem, did_you_mean, validate
 from .video import WRITER_EXTENSIONS
 from .scene_schema import SCENE
 
@@ -166,8 +165,7 @@ def read_scene(path, *, assets=None, load_models: bool = True) -> Scene:
 
 
 def _did_you_mean(word, options):
-    close = difflib.get_close_matches(str(word), list(options), n=1, cutoff=0.5)
-    return f'; did you mean "{close[0]}"?' if close else ""
+    return did_you_mean(word, options, 0.5)
 
 
 def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> None:

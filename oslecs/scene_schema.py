@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import difflib
-
 from .props import PROCEDURAL_PROPS
-from .schema import Problem, Table, boolean, custom, list_of, number, show, string, vector
+from .schema import Problem, Table, boolean, custom, did_you_mean, list_of, number, show, string, vector
 
 PLACEMENTS = ("grid", "random", "disc", "line", "path", "list")
 BLEND_MODES = ("blend", "override", "additive")
@@ -33,9 +31,8 @@ def _distribution(value, path, problems, *, of="number"):
     kind = kinds[0]
     for key in value:
         if key not in allowed[kind]:
-            close = difflib.get_close_matches(key, sorted(allowed[kind]), n=1)
-            hint = f'; did you mean "{close[0]}"?' if close else ""
-            problems.append(Problem(f"{path}.{key}", f"unknown key in a {kind} distribution{hint}"))
+            problems.append(Problem(f"{path}.{key}", f"unknown key in a {kind} distribution"
+                                                     f"{did_you_mean(key, sorted(allowed[kind]))}"))
     args = value[kind]
     if kind in ("uniform", "normal"):
         if not (isinstance(args, list) and len(args) == 2 and all(_is_number(a) for a in args)):

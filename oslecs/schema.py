@@ -65,6 +65,12 @@ class Table:
     default: Any = field(default=MISSING)
 
 
+def did_you_mean(word, options, cutoff: float = 0.6) -> str:
+    """``'; did you mean "x"?'`` for the closest of ``options`` to ``word``, or ``""``."""
+    close = difflib.get_close_matches(str(word), list(options), n=1, cutoff=cutoff)
+    return f'; did you mean "{close[0]}"?' if close else ""
+
+
 def _join(path, key):
     return f"{path}.{key}" if path else str(key)
 
@@ -84,8 +90,7 @@ def validate(doc: dict, table: Table, path: str = "", problems: list | None = No
             out["params"][key] = table.open_keys.check(value, _join(path, key), problems)
             continue
         if spec is None:
-            close = difflib.get_close_matches(key, list(table.keys), n=1, cutoff=0.6)
-            hint = f'; did you mean "{close[0]}"?' if close else f"; known keys: {', '.join(table.keys)}"
+            hint = did_you_mean(key, table.keys) or f"; known keys: {', '.join(table.keys)}"
             problems.append(Problem(_join(path, key), f"unknown key{hint}"))
             continue
         out[key] = _check(spec, value, _join(path, key), problems)
@@ -157,9 +162,8 @@ def string(default=MISSING, *, doc="", example="", choices=None, required=False)
             problems.append(Problem(path, f"expected a string, got {show(v)}"))
             return default if default is not MISSING else None
         if choices is not None and v not in choices:
-            close = difflib.get_close_matches(v, choices, n=1, cutoff=0.5)
-            hint = f'; did you mean "{close[0]}"?' if close else ""
-            problems.append(Problem(path, f"expected one of {', '.join(map(show, choices))}, got {show(v)}{hint}"))
+            problems.append(Problem(path, f"expected one of {', '.join(map(show, choices))}, got {show(v)}"
+                                          f"{did_you_mean(v, choices, 0.5)}"))
         return v
 
     kind = "one of " + ", ".join(f'"{c}"' for c in choices) if choices else "string"
