@@ -6,12 +6,15 @@ import numpy as np
 from numba import njit, prange
 
 from ._quat import JIT
+from ._simd import WIDTH, transpose_store
 from .columns import live
 
 #: Characters skinned together: one SIMD lane each (two AVX2 / one AVX-512 register of float32).
-LANES = 16
-#: Vertices computed before they are copied out, character by character, in contiguous runs.
+LANES = WIDTH
+#: Vertices computed before they are copied out: 3 x RUN floats per character, a whole number of
+#: 16 x 16 transposes (RUN = 16: three for positions, three for normals).
 RUN = 16
+NRM = 3 * RUN * LANES  # the staged normals follow the staged positions
 
 
 def skin_meshes(table, dt: float = 0.0) -> None:
@@ -31,8 +34,8 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     n, nv = verts.shape[:2]
     rows = _ALL_ROWS if n == 0 or enabled.all() else np.flatnonzero(enabled).astype(np.int64)
     _skin(model, rows, rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions, rt.bind_normals,
-          rt.skin_count, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), verts.reshape(n, 3 * nv),
-          normals.reshape(n, 3 * nv))
+          rt.skin_count, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), verts.reshape(-1),
+          normals.reshape(-1))
 
 
 _ALL_ROWS = np.full(1, -1, np.int64)  # rows argument of _skin meaning "every row, in order"
@@ -63,7 +66,7 @@ def compact_influences(joints, weights):
 def scratch_shape(palette: int, chunks: int) -> tuple:
     """Per-chunk scratch of :func:`skin_meshes`: a transposed palette block, one blended matrix per
     lane (vertices of more than four influences) and a run of outputs."""
-    return (chunks, (palette + 1) * 12 * LANES + RUN * 6 * LANES)
+    return (chunks, (palette + 1) * 12 * LANES + 2 * NRM)
 
 
 # The kernel runs over blocks of LANES characters. A block's palette is stored transposed,
@@ -71,6 +74,10 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
 # contiguous memory and compile to SIMD code; every index is a constant offset from a row view
 # (no wraparound select, no runtime alias checks between 48 separately strided accesses).
 # Lanes past the last character repeat it, so every character goes through the same code.
+# Outputs are staged out[(3 * r + c) * LANES + b] for vertex r of the run and coordinate c (the
+# normals NRM further on): for character b the run's 48 floats are a column of that 48 x LANES
+# matrix, written to its row by three transposes (lanes past the last character write the same
+# values to the same place as the last one).
 
 
 @njit(inline="always", **JIT)
@@ -90,7 +97,8 @@ def _mad(m, r, w, b):
 
 @njit(inline="always", **JIT)
 def _emit(m, px, py, pz, qx, qy, qz, out, o):
-    """Position and unit normal through the blended matrix ``m`` into ``out[o + c * LANES]``."""
+    """Position and unit normal through the blended matrix ``m`` into ``out[o + c * LANES]`` and
+    ``out[NRM + o + c * LANES]``."""
     out[o] = m[0] * px + m[1] * py + m[2] * pz + m[3]
     out[o + LANES] = m[4] * px + m[5] * py + m[6] * pz + m[7]
     out[o + 2 * LANES] = m[8] * px + m[9] * py + m[10] * pz + m[11]
@@ -99,9 +107,9 @@ def _emit(m, px, py, pz, qx, qy, qz, out, o):
     nz = m[8] * qx + m[9] * qy + m[10] * qz
     length2 = nx * nx + ny * ny + nz * nz
     inv = np.float32(1.0) / np.sqrt(length2) if length2 > np.float32(0.0) else np.float32(0.0)
-    out[o + 3 * LANES] = nx * inv
-    out[o + 4 * LANES] = ny * inv
-    out[o + 5 * LANES] = nz * inv
+    out[NRM + o] = nx * inv
+    out[NRM + o + LANES] = ny * inv
+    out[NRM + o + 2 * LANES] = nz * inv
 
 
 @njit(inline="always", **JIT)
@@ -169,7 +177,7 @@ def _skin_vertex(pal, count, joints, weights, v, px, py, pz, qx, qy, qz, acc, ou
 def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, joints, weights, scratch,
           out_pos, out_nrm):
     n = model.shape[0] if rows[0] < 0 else rows.shape[0]
-    nv = positions.shape[0]
+    nv = positions.shape[0]  # out_pos, out_nrm: (model.shape[0] * 3 * nv,) float32, row after row
     npal = palette_joints.shape[0]
     blocks = (n + LANES - 1) // LANES
     chunks = scratch.shape[0]
@@ -177,22 +185,27 @@ def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, 
         work = scratch[c]
         pal = work[: npal * 12 * LANES].reshape((npal, 12 * LANES))
         acc = work[npal * 12 * LANES: (npal + 1) * 12 * LANES]
-        out = work[(npal + 1) * 12 * LANES: (npal + 1) * 12 * LANES + RUN * 6 * LANES]
+        out = work[(npal + 1) * 12 * LANES: (npal + 1) * 12 * LANES + 2 * NRM]
+        row_at = np.empty(LANES, np.int64)  # where each lane's row starts in out_pos / out_nrm
         for blk in range(c * blocks // chunks, (c + 1) * blocks // chunks):
             i0 = blk * LANES
             nb = min(LANES, n - i0)
             _build_palette(model, rows, i0, nb, palette_joints, inverse_bind, pal)
+            for b in range(LANES):
+                row_at[b] = _row(rows, i0 + min(b, nb - 1)) * 3 * nv
             for v0 in range(0, nv, RUN):
                 nr = min(RUN, nv - v0)
                 for r in range(nr):
                     v = v0 + r
                     _skin_vertex(pal, count, joints, weights, v, positions[v, 0], positions[v, 1], positions[v, 2],
-                                 normals[v, 0], normals[v, 1], normals[v, 2], acc, out, r * 6 * LANES)
-                for b in range(nb):  # copy out: one contiguous run per character
-                    i = _row(rows, i0 + b)
-                    dp = out_pos[i]
-                    dn = out_nrm[i]
-                    for r in range(nr):
-                        for d in range(3):
-                            dp[3 * (v0 + r) + d] = out[(6 * r + d) * LANES + b]
-                            dn[3 * (v0 + r) + d] = out[(6 * r + 3 + d) * LANES + b]
+                                 normals[v, 0], normals[v, 1], normals[v, 2], acc, out, r * 3 * LANES)
+                if nr == RUN:
+                    for t in range(3):
+                        transpose_store(out, t * WIDTH * LANES, out_pos, row_at, 3 * v0 + t * WIDTH)
+                        transpose_store(out, NRM + t * WIDTH * LANES, out_nrm, row_at, 3 * v0 + t * WIDTH)
+                else:  # the mesh's last, shorter run: element by element
+                    for b in range(nb):
+                        at = row_at[b] + 3 * v0
+                        for e in range(3 * nr):
+                            out_pos[at + e] = out[e * LANES + b]
+                            out_nrm[at + e] = out[NRM + e * LANES + b]

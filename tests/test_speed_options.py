@@ -98,3 +98,52 @@ def test_every_influence_count_and_zero_weight_vertices(influences):
         np.testing.assert_allclose(c["vertices"][i], pos, atol=1e-4, rtol=1e-5)
         np.testing.assert_allclose(c["normals"][i], nrm, atol=1e-4)
     np.testing.assert_array_equal(c["vertices"][:n, 3], 0.0)
+
+
+def test_transpose_store_writes_each_column_to_its_offset():
+    from numba import njit
+
+    from systems._simd import WIDTH, transpose_store
+
+    @njit
+    def call(src, start, dst, offsets, at):
+        transpose_store(src, start, dst, offsets, at)
+
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=WIDTH * WIDTH + 7).astype(np.float32)
+    dst = np.full((WIDTH + 2, 3 * WIDTH), np.nan, np.float32)
+    offsets = (rng.permutation(WIDTH + 2)[:WIDTH] * dst.shape[1]).astype(np.int64)
+    tile = src[5: 5 + WIDTH * WIDTH].reshape(WIDTH, WIDTH)  # tile[i, b] (a view)
+    # lanes past the last character of a partial block repeat its offset and its values
+    offsets[-2:] = offsets[-3]
+    tile[:, -2:] = tile[:, -3:-2]
+    call(src, 5, dst, offsets, 11)
+    flat = dst.reshape(-1)
+    for b in range(WIDTH):
+        np.testing.assert_array_equal(flat[offsets[b] + 11: offsets[b] + 11 + WIDTH], tile[:, b])
+    assert np.isnan(dst).sum() == dst.size - (WIDTH - 2) * WIDTH  # nothing else written
+
+
+@pytest.mark.parametrize("vertices", [1, 15, 16, 17, 48, 53])
+@pytest.mark.parametrize("n", [1, LANES - 1, LANES + 1, 2 * LANES])
+def test_every_row_matches_numpy_at_block_and_run_edges(n, vertices):
+    rng = np.random.default_rng(7 * n + vertices)
+    model = random_model(n + vertices, joints=7, vertices=vertices, influences=3)
+    _, table = _crowd(model, n, seed=n)
+    c = table.columns
+    c["local_rotation"][:n] = rng.normal(size=(n, 7, 4)).astype(np.float32)
+    c["local_rotation"][:n] /= np.linalg.norm(c["local_rotation"][:n], axis=2, keepdims=True)
+    from systems.local_to_model import local_to_model
+
+    local_to_model(table)
+    c["vertices"][:] = np.nan
+    skip = rng.random(n) < 0.3  # a subset of rows: their blocks are made of scattered rows
+    c["skin_enabled"][:n] = ~skip
+    skin_meshes(table)
+    for i in range(n):
+        if skip[i]:
+            assert np.isnan(c["vertices"][i]).all()
+            continue
+        pos, nrm = skin(model.mesh, c["model_matrices"][i].astype(float))
+        np.testing.assert_allclose(c["vertices"][i], pos, atol=1e-4, rtol=1e-5)
+        np.testing.assert_allclose(c["normals"][i], nrm, atol=1e-4)
