@@ -154,7 +154,8 @@ def _measure(builds, frames, warmup, dt, before) -> list:
                 for name, v in samples.items():
                     per_stage[label][name].append(v)
     return {label: {"total_ms": float(np.median(totals[label]) * 1e3),
-                    "stages_ms": {k: float(np.median(v) * 1e3) for k, v in per_stage[label].items()}}
+                    "stages_ms": {k: float(np.median(v) * 1e3) for k, v in per_stage[label].items()},
+                    "frames_ms": [t * 1e3 for t in totals[label]]}
             for label in totals}
 
 
@@ -206,10 +207,14 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
             row["speedup"] = b["total_ms"] / after["total_ms"] if after["total_ms"] > 0 else None
             row["skin_speedup"] = (b["stages_ms"]["skin_meshes"] / after["stages_ms"]["skin_meshes"]
                                    if skin_s > 0 else None)
-        alone = {k.split(":", 1)[1]: v["total_ms"] for k, v in timed.items() if k.startswith("alone:")}
+        alone = {k.split(":", 1)[1]: v for k, v in timed.items() if k.startswith("alone:")}
         if alone:
-            row["alone_total_ms"] = alone
-            row["mixed_over_alone"] = after["total_ms"] / sum(alone.values()) if sum(alone.values()) > 0 else None
+            # the same statistic on both sides: the median over frames of the alone worlds' sum
+            # in that frame (interleaved with the mixed world's frame), not a sum of medians
+            alone_sum = float(np.median(np.sum([v["frames_ms"] for v in alone.values()], axis=0)))
+            row["alone_total_ms"] = {k: v["total_ms"] for k, v in alone.items()}
+            row["alone_sum_ms"] = alone_sum
+            row["mixed_over_alone"] = after["total_ms"] / alone_sum if alone_sum > 0 else None
         if 1 <= n <= naive_max:
             row["naive"] = _naive(workload, n, seed, dt, naive_frames)
             row["naive"]["ratio"] = (row["naive"]["per_character_us"] / row["per_character_us"]

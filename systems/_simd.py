@@ -1,17 +1,27 @@
-"""A 16 x 16 float32 transpose-and-store for the kernels, written as LLVM vector shuffles.
+"""16 x 16 float32 transposes for the kernels, written as LLVM vector code.
 
 numba has no vector types, and LLVM does not turn a strided copy loop into shuffles: copying
 the skinning kernel's staged outputs (lane = character) out to each character's row with scalar
-loads and stores took twice as long as computing them. :func:`transpose_store` loads 16 rows of
-16 floats, transposes them with four rounds of perfect-shuffle interleaves (64 two-source
+loads and stores took twice as long as computing them. The functions here load 16 rows of 16
+floats and transpose them with four rounds of perfect-shuffle interleaves (64 two-source
 shuffles: one ``vpermt2ps`` each with AVX-512, a few instructions each on AVX2 or NEON; LLVM
-lowers the generic vector code to whatever the CPU has) and writes 16 contiguous runs of 16.
+lowers the generic vector code to whatever the CPU has).
+
+:func:`transpose_stream` writes the 16 columns as 16 streams, one per output row, with
+whole-cache-line non-temporal stores where the CPU has AVX-512 and the caller asks for them (a
+store that does not first read the line it overwrites, for outputs far larger than the caches,
+written and not read by the frame); see its docstring.
+
+A note for whoever edits this file: numba's on-disk cache of a kernel is keyed to the kernel's
+own source file, not to the helpers it inlines. After changing this module (or ``_quat.py``),
+touch the kernels' files or clear ``__pycache__`` before measuring or testing.
 """
 
 from __future__ import annotations
 
 from llvmlite import ir
 from numba import types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 WIDTH = 16
@@ -23,41 +33,152 @@ _MASK = ir.VectorType(ir.IntType(32), WIDTH)
 _LOW = ir.Constant(_MASK, [x for i in range(WIDTH // 2) for x in (i, WIDTH + i)])
 _HIGH = ir.Constant(_MASK, [x for i in range(WIDTH // 2, WIDTH) for x in (i, WIDTH + i)])
 _ROUNDS = WIDTH.bit_length() - 1  # log2(WIDTH) perfect shuffles transpose a WIDTH x WIDTH matrix
+_IOTA = ir.Constant(_MASK, list(range(WIDTH)))
+_NT = 1  # !nontemporal metadata operand
+
+
+def _is_float32_c(a):
+    return isinstance(a, types.Array) and a.dtype == types.float32 and a.layout == "C"
+
+
+def _data(context, builder, ty, value):
+    return context.make_array(ty)(context, builder, value).data
+
+
+def _transpose(builder, sptr, start):
+    """The 16 columns of the 16 x 16 matrix at ``sptr + start`` (rows of 16), as vectors."""
+    rows = []
+    for i in range(WIDTH):
+        p = builder.gep(sptr, [builder.add(start, ir.Constant(_I64, WIDTH * i))])
+        rows.append(builder.load(builder.bitcast(p, _F32XW.as_pointer()), align=4))
+    half = WIDTH // 2
+    for _ in range(_ROUNDS):
+        rows = [builder.shuffle_vector(rows[i], rows[i + half], mask) for i in range(half) for mask in (_LOW, _HIGH)]
+    return rows
+
+
+def _lane_pointer(builder, dptr, optr, b, at):
+    offset = builder.load(builder.gep(optr, [ir.Constant(_I64, b)]))
+    return builder.gep(dptr, [builder.add(offset, at)])
+
+
+def _has_avx512(context) -> bool:
+    """Whether the code being generated may use AVX-512F (numba's target features, last one wins)."""
+    features = getattr(context.codegen(), "_tm_features", "") or ""
+    flags = {}
+    for f in features.split(","):
+        if len(f) > 1 and f[0] in "+-":
+            flags[f[1:]] = f[0] == "+"
+    return flags.get("avx512f", False)
+
+
+def _stream_lines(builder, cols, kept, dptr, optr, at):
+    """The AVX-512 part of :func:`transpose_stream`: one aligned line per row, see there."""
+    i32 = ir.IntType(32)
+    permute = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_F32XW, [_F32XW, _MASK, _F32XW]),
+                                             "llvm.x86.avx512.vpermi2var.ps.512")
+    masked_store = cgutils.get_or_insert_function(
+        builder.module, ir.FunctionType(ir.VoidType(), [_F32XW, ir.PointerType(), i32, ir.VectorType(ir.IntType(1), WIDTH)]),
+        "llvm.masked.store.v16f32.p0")
+    nontemporal = builder.module.add_metadata([ir.Constant(i32, _NT)])
+    lines, shifts = [], []
+    for b in range(WIDTH):
+        addr = builder.ptrtoint(_lane_pointer(builder, dptr, optr, b, at), _I64)
+        s = builder.trunc(builder.and_(builder.lshr(addr, ir.Constant(_I64, 2)), ir.Constant(_I64, WIDTH - 1)), i32)
+        lines.append(builder.inttoptr(builder.and_(addr, ir.Constant(_I64, -64)), ir.PointerType()))
+        shifts.append(builder.shuffle_vector(builder.insert_element(ir.Constant(_MASK, ir.Undefined), s, ir.Constant(i32, 0)),
+                                             ir.Constant(_MASK, ir.Undefined), ir.Constant(_MASK, [0] * WIDTH)))
+    # lane i of a line: element i - s of this column (i >= s), else element 16 - s + i of the previous one
+    take = [builder.sub(ir.Constant(_MASK, [WIDTH + i for i in range(WIDTH)]), shifts[b]) for b in range(WIDTH)]
+    head = builder.icmp_signed("==", at, ir.Constant(_I64, 0))
+    with builder.if_else(head) as (first, later):
+        with first:  # elements 0 .. 15 - s of the row, in the line that holds its start
+            for b in range(WIDTH):
+                line = builder.call(permute, [cols[b], take[b], cols[b]])
+                mask = builder.icmp_unsigned(">=", _IOTA, shifts[b])
+                builder.call(masked_store, [line, lines[b], ir.Constant(i32, 4), mask])
+        with later:
+            for b in range(WIDTH):
+                line = builder.call(permute, [builder.load(kept[b], align=4), take[b], cols[b]])
+                st = builder.store(line, builder.bitcast(lines[b], _F32XW.as_pointer()), align=64)
+                st.set_metadata("nontemporal", nontemporal)
 
 
 @intrinsic
-def transpose_store(typingctx, src, start, dst, offsets, at):
-    """``dst.flat[offsets[b] + at + i] = src[start + 16 * i + b]`` for ``i, b < 16``.
+def transpose_stream(typingctx, src, start, dst, offsets, at, carry, carry_at, nontemporal):
+    """Transpose the 16 x 16 matrix ``src[start:start + 256]`` (16 rows of 16) and write its
+    columns on as parts of 16 output rows.
 
-    ``src`` and ``dst`` are C-contiguous float32 arrays, ``offsets`` an int64 array of at least 16
-    element offsets into ``dst``. Nothing is bounds-checked: the caller guarantees every index.
-    Equal offsets are allowed (the stores go in order of ``b``).
+    Column ``b`` holds elements ``at .. at + 15`` of the row that starts at ``dst.flat[offsets[b]]``
+    (``at`` a multiple of 16, calls in increasing ``at`` from 0 for each row); ``carry[carry_at +
+    16 * b:][:16]`` keeps the column for the next call. With AVX-512 every call stores, per
+    row, the one 64-byte-aligned line that ends ``s`` elements before the column does (``s`` the
+    row start's misalignment in floats: the last ``s`` elements of the previous column and the
+    first ``16 - s`` of this one), non-temporally (the line is not read first and evicts
+    nothing: for outputs larger than the caches); at ``at == 0`` that is a masked ordinary store
+    of the row's first ``16 - s`` elements. So after the row's last column, its last ``s``
+    elements are still only in ``carry`` (``carry[carry_at + 16 * b + 16 - s:][:s]``): the caller
+    writes them (and whatever follows). Without AVX-512, or when ``nontemporal`` is false, the
+    column is stored as it is (unaligned, ordinary stores) and the caller's write of the last
+    ``s`` elements repeats values already there. Rows must not overlap; repeated offsets (identical columns) are allowed. Non-temporal
+    stores are weakly ordered: call :func:`store_fence` before another thread reads ``dst``.
     """
-    if not (isinstance(src, types.Array) and src.dtype == types.float32 and src.layout == "C"
-            and isinstance(dst, types.Array) and dst.dtype == types.float32 and dst.layout == "C"
-            and isinstance(offsets, types.Array) and offsets.dtype == types.int64):
+    if not (_is_float32_c(src) and _is_float32_c(dst) and _is_float32_c(carry) and isinstance(offsets, types.Array)
+            and offsets.dtype == types.int64):
         return None
-    sig = types.void(src, types.int64, dst, offsets, types.int64)
+    sig = types.void(src, types.int64, dst, offsets, types.int64, carry, types.int64, types.boolean)
 
     def codegen(context, builder, signature, args):
-        src_v, start_v, dst_v, off_v, at_v = args
-        start_v = context.cast(builder, start_v, signature.args[1], types.int64)
-        at_v = context.cast(builder, at_v, signature.args[4], types.int64)
-        sptr = context.make_array(signature.args[0])(context, builder, src_v).data
-        dptr = context.make_array(signature.args[2])(context, builder, dst_v).data
-        optr = context.make_array(signature.args[3])(context, builder, off_v).data
-        rows = []
-        for i in range(WIDTH):
-            p = builder.gep(sptr, [builder.add(start_v, ir.Constant(_I64, WIDTH * i))])
-            rows.append(builder.load(builder.bitcast(p, _F32XW.as_pointer()), align=4))
-        for _ in range(_ROUNDS):
-            half = WIDTH // 2
-            rows = [builder.shuffle_vector(rows[i], rows[i + half], mask)
-                    for i in range(half) for mask in (_LOW, _HIGH)]
+        src_v, start_v, dst_v, off_v, at_v, carry_v, carry_at_v, nt_v = args
+        a = signature.args
+        cols = _transpose(builder, _data(context, builder, a[0], src_v), start_v)
+        dptr, optr = _data(context, builder, a[2], dst_v), _data(context, builder, a[3], off_v)
+        cptr = _data(context, builder, a[5], carry_v)
+        kept = []
         for b in range(WIDTH):
-            offset = builder.load(builder.gep(optr, [ir.Constant(_I64, b)]))
-            p = builder.gep(dptr, [builder.add(offset, at_v)])
-            builder.store(rows[b], builder.bitcast(p, _F32XW.as_pointer()), align=4)
+            c = builder.gep(cptr, [builder.add(carry_at_v, ir.Constant(_I64, WIDTH * b))])
+            kept.append(builder.bitcast(c, _F32XW.as_pointer()))
+
+        def plain():  # the column as it is: unaligned ordinary stores
+            for b in range(WIDTH):
+                p = _lane_pointer(builder, dptr, optr, b, at_v)
+                builder.store(cols[b], builder.bitcast(p, _F32XW.as_pointer()), align=4)
+
+        if not _has_avx512(context):
+            plain()
+        else:
+            with builder.if_else(nt_v) as (streaming, cached):
+                with streaming:
+                    _stream_lines(builder, cols, kept, dptr, optr, at_v)
+                with cached:
+                    plain()
+        for b in range(WIDTH):
+            builder.store(cols[b], kept[b], align=4)
         return context.get_dummy_value()
 
     return sig, codegen
+
+
+@intrinsic
+def store_fence(typingctx):
+    """A full memory fence: every earlier store, non-temporal ones included, is visible after it."""
+    def codegen(context, builder, signature, args):
+        if _has_avx512(context):  # x86: sfence orders non-temporal stores
+            fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse.sfence")
+            builder.call(fn, [])
+        builder.fence("seq_cst")
+        return context.get_dummy_value()
+
+    return types.void(), codegen
+
+
+@intrinsic
+def address(typingctx, arr):
+    """The address of ``arr``'s first element, as an int64."""
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.ptrtoint(_data(context, builder, signature.args[0], args[0]), _I64)
+
+    return types.int64(arr), codegen

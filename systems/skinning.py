@@ -6,7 +6,7 @@ import numpy as np
 from numba import njit, prange
 
 from ._quat import JIT
-from ._simd import WIDTH, transpose_store
+from ._simd import WIDTH, address, store_fence, transpose_stream
 from .columns import live
 
 #: Characters skinned together: one SIMD lane each (two AVX2 / one AVX-512 register of float32).
@@ -15,6 +15,11 @@ LANES = WIDTH
 #: 16 x 16 transposes (RUN = 16: three for positions, three for normals).
 RUN = 16
 NRM = 3 * RUN * LANES  # the staged normals follow the staged positions
+#: Output bytes (positions + normals of one model's crowd) above which the skinned vertices bypass
+#: the caches: non-temporal stores, on CPUs with AVX-512 (elsewhere this has no effect). On the
+#: project's machine they were faster above about 20 MB (1,000 CesiumMan: 0.8x the time) and
+#: slower below (100 CesiumMan, 7.9 MB: 1.25x), where the output stays cached. -1: never.
+STREAM_ABOVE = 24 << 20
 
 
 def skin_meshes(table, dt: float = 0.0) -> None:
@@ -31,11 +36,11 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     model, enabled, verts, normals = live(table, "skin_meshes", "model_matrices", "skin_enabled", "vertices",
                                           "normals")
     rt = table.runtime
-    n, nv = verts.shape[:2]
+    n = verts.shape[0]
     rows = _ALL_ROWS if n == 0 or enabled.all() else np.flatnonzero(enabled).astype(np.int64)
     _skin(model, rows, rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions, rt.bind_normals,
           rt.skin_count, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), verts.reshape(-1),
-          normals.reshape(-1))
+          normals.reshape(-1), STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE)
 
 
 _ALL_ROWS = np.full(1, -1, np.int64)  # rows argument of _skin meaning "every row, in order"
@@ -65,8 +70,9 @@ def compact_influences(joints, weights):
 
 def scratch_shape(palette: int, chunks: int) -> tuple:
     """Per-chunk scratch of :func:`skin_meshes`: a transposed palette block, one blended matrix per
-    lane (vertices of more than four influences) and a run of outputs."""
-    return (chunks, (palette + 1) * 12 * LANES + 2 * NRM)
+    lane (vertices of more than four influences), a run of outputs and the last transposed column
+    of each lane's two output streams."""
+    return (chunks, (palette + 1) * 12 * LANES + 2 * NRM + 2 * WIDTH * LANES)
 
 
 # The kernel runs over blocks of LANES characters. A block's palette is stored transposed,
@@ -76,8 +82,9 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
 # Lanes past the last character repeat it, so every character goes through the same code.
 # Outputs are staged out[(3 * r + c) * LANES + b] for vertex r of the run and coordinate c (the
 # normals NRM further on): for character b the run's 48 floats are a column of that 48 x LANES
-# matrix, written to its row by three transposes (lanes past the last character write the same
-# values to the same place as the last one).
+# matrix, streamed to its row by three transposes (lanes past the last character write the same
+# values to the same place as the last one). The streams leave the last few floats of each full
+# run in `carry` (see systems._simd.transpose_stream); they are written with the last, shorter run.
 
 
 @njit(inline="always", **JIT)
@@ -175,17 +182,20 @@ def _skin_vertex(pal, count, joints, weights, v, px, py, pz, qx, qy, qz, acc, ou
 
 @njit(parallel=True, **JIT)
 def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, joints, weights, scratch,
-          out_pos, out_nrm):
+          out_pos, out_nrm, stream):
     n = model.shape[0] if rows[0] < 0 else rows.shape[0]
     nv = positions.shape[0]  # out_pos, out_nrm: (model.shape[0] * 3 * nv,) float32, row after row
     npal = palette_joints.shape[0]
     blocks = (n + LANES - 1) // LANES
     chunks = scratch.shape[0]
+    full = nv // RUN * 3 * RUN  # floats of a row written by transposes; the rest one by one
+    pos_at, nrm_at = address(out_pos) >> 2, address(out_nrm) >> 2  # in floats (4-byte aligned arrays)
     for c in prange(chunks):
         work = scratch[c]
         pal = work[: npal * 12 * LANES].reshape((npal, 12 * LANES))
         acc = work[npal * 12 * LANES: (npal + 1) * 12 * LANES]
         out = work[(npal + 1) * 12 * LANES: (npal + 1) * 12 * LANES + 2 * NRM]
+        carry = work[(npal + 1) * 12 * LANES + 2 * NRM:]  # positions, then normals: WIDTH per lane
         row_at = np.empty(LANES, np.int64)  # where each lane's row starts in out_pos / out_nrm
         for blk in range(c * blocks // chunks, (c + 1) * blocks // chunks):
             i0 = blk * LANES
@@ -201,11 +211,19 @@ def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, 
                                  normals[v, 0], normals[v, 1], normals[v, 2], acc, out, r * 3 * LANES)
                 if nr == RUN:
                     for t in range(3):
-                        transpose_store(out, t * WIDTH * LANES, out_pos, row_at, 3 * v0 + t * WIDTH)
-                        transpose_store(out, NRM + t * WIDTH * LANES, out_nrm, row_at, 3 * v0 + t * WIDTH)
-                else:  # the mesh's last, shorter run: element by element
-                    for b in range(nb):
-                        at = row_at[b] + 3 * v0
-                        for e in range(3 * nr):
-                            out_pos[at + e] = out[e * LANES + b]
-                            out_nrm[at + e] = out[NRM + e * LANES + b]
+                        transpose_stream(out, t * WIDTH * LANES, out_pos, row_at, 3 * v0 + t * WIDTH, carry, 0, stream)
+                        transpose_stream(out, NRM + t * WIDTH * LANES, out_nrm, row_at, 3 * v0 + t * WIDTH, carry,
+                                         WIDTH * LANES, stream)
+            for b in range(nb):  # the streams' last floats, then the last, shorter run
+                at = row_at[b]
+                if full > 0:
+                    sp = (pos_at + at) & (WIDTH - 1)
+                    sn = (nrm_at + at) & (WIDTH - 1)
+                    for e in range(sp):
+                        out_pos[at + full - sp + e] = carry[b * WIDTH + WIDTH - sp + e]
+                    for e in range(sn):
+                        out_nrm[at + full - sn + e] = carry[(LANES + b) * WIDTH + WIDTH - sn + e]
+                for e in range(3 * nv - full):
+                    out_pos[at + full + e] = out[e * LANES + b]
+                    out_nrm[at + full + e] = out[NRM + e * LANES + b]
+        store_fence()  # the streams' non-temporal stores are visible to every thread from here

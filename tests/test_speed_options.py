@@ -100,28 +100,40 @@ def test_every_influence_count_and_zero_weight_vertices(influences):
     np.testing.assert_array_equal(c["vertices"][:n, 3], 0.0)
 
 
-def test_transpose_store_writes_each_column_to_its_offset():
+@pytest.mark.parametrize("nontemporal", [False, True])
+def test_transpose_stream_writes_each_row_as_documented(nontemporal):
     from numba import njit
 
-    from systems._simd import WIDTH, transpose_store
+    from systems._simd import WIDTH, address, store_fence, transpose_stream
 
     @njit
-    def call(src, start, dst, offsets, at):
-        transpose_store(src, start, dst, offsets, at)
+    def write(tiles, dst, offsets, carry, nt):
+        for t in range(tiles.shape[0]):
+            transpose_stream(tiles[t], 0, dst, offsets, WIDTH * t, carry, WIDTH * WIDTH, nt)
+        store_fence()
+        return address(dst)
 
-    rng = np.random.default_rng(0)
-    src = rng.normal(size=WIDTH * WIDTH + 7).astype(np.float32)
-    dst = np.full((WIDTH + 2, 3 * WIDTH), np.nan, np.float32)
-    offsets = (rng.permutation(WIDTH + 2)[:WIDTH] * dst.shape[1]).astype(np.int64)
-    tile = src[5: 5 + WIDTH * WIDTH].reshape(WIDTH, WIDTH)  # tile[i, b] (a view)
-    # lanes past the last character of a partial block repeat its offset and its values
-    offsets[-2:] = offsets[-3]
-    tile[:, -2:] = tile[:, -3:-2]
-    call(src, 5, dst, offsets, 11)
-    flat = dst.reshape(-1)
+    rng = np.random.default_rng(3)
+    tiles = rng.normal(size=(3, WIDTH * WIDTH)).astype(np.float32)  # tiles[t, 16 * i + b]
+    length = 3 * WIDTH + 5  # each row: three columns, then 5 floats the caller writes
+    raw = np.full(WIDTH * length + 40, np.nan, np.float32)
+    dst = raw[3: 3 + WIDTH * length]  # rows start at every misalignment
+    offsets = (rng.permutation(WIDTH) * length).astype(np.int64)
+    offsets[-2:] = offsets[-3]  # repeated offsets: the last character of a partial block ...
+    tiles.reshape(3, WIDTH, WIDTH)[:, :, -2:] = tiles.reshape(3, WIDTH, WIDTH)[:, :, -3:-2]  # ... and values
+    carry = np.zeros(2 * WIDTH * WIDTH, np.float32)
+    base = write(tiles, dst, offsets, carry, nontemporal) >> 2
+    for b in range(WIDTH):  # the caller's part: the last s floats of the columns from carry
+        s = (base + offsets[b]) % WIDTH
+        kept = carry[WIDTH * WIDTH + WIDTH * b:][:WIDTH]
+        dst[offsets[b] + 3 * WIDTH - s: offsets[b] + 3 * WIDTH] = kept[WIDTH - s:]
+    columns = tiles.reshape(3, WIDTH, WIDTH).transpose(2, 0, 1).reshape(WIDTH, 3 * WIDTH)  # [b, element]
     for b in range(WIDTH):
-        np.testing.assert_array_equal(flat[offsets[b] + 11: offsets[b] + 11 + WIDTH], tile[:, b])
-    assert np.isnan(dst).sum() == dst.size - (WIDTH - 2) * WIDTH  # nothing else written
+        np.testing.assert_array_equal(dst[offsets[b]: offsets[b] + 3 * WIDTH], columns[b])
+    written = np.zeros(raw.size, bool)
+    for b in range(WIDTH):
+        written[3 + offsets[b]: 3 + offsets[b] + 3 * WIDTH] = True
+    assert np.isnan(raw[~written]).all()  # nothing outside the rows' columns
 
 
 @pytest.mark.parametrize("vertices", [1, 15, 16, 17, 48, 53])
@@ -147,3 +159,67 @@ def test_every_row_matches_numpy_at_block_and_run_edges(n, vertices):
         pos, nrm = skin(model.mesh, c["model_matrices"][i].astype(float))
         np.testing.assert_allclose(c["vertices"][i], pos, atol=1e-4, rtol=1e-5)
         np.testing.assert_allclose(c["normals"][i], nrm, atol=1e-4)
+
+
+@pytest.mark.parametrize("vertices", [16, 53])
+def test_streaming_stores_give_the_same_result(monkeypatch, vertices):
+    import systems.skinning as sk
+
+    model = random_model(3, joints=9, vertices=vertices, influences=4)
+    world, table = _crowd(model, 2 * LANES + 5)
+    world.step(0.1)
+    results = []
+    for above in (-1, 0):  # never / always non-temporal
+        monkeypatch.setattr(sk, "STREAM_ABOVE", above)
+        table.columns["vertices"][:] = np.nan
+        table.columns["normals"][:] = np.nan
+        skin_meshes(table)
+        results.append((table.columns["vertices"].copy(), table.columns["normals"].copy()))
+    n = table.count
+    assert not np.isnan(results[0][0][:n]).any()
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    np.testing.assert_array_equal(results[0][1], results[1][1])
+    pos, nrm = skin(model.mesh, table.columns["model_matrices"][n - 1].astype(float))
+    np.testing.assert_allclose(results[1][0][n - 1], pos, atol=1e-4, rtol=1e-5)
+
+
+def skin_fixture():
+    """The skinning kernel on fixed random input: 21 characters, 53 vertices, 4 influences."""
+    from oslecs.runtime import ModelRuntime
+    from systems.skinning import _ALL_ROWS, _skin
+
+    model = random_model(5, joints=9, vertices=53, influences=4)
+    rt = ModelRuntime(model)
+    rng = np.random.default_rng(1)
+    n, j = 21, model.skeleton.num_joints
+    mm = np.tile(np.eye(4, dtype=np.float32), (n, j, 1, 1))
+    mm[:, :, :3, :] += rng.normal(scale=0.2, size=(n, j, 3, 4)).astype(np.float32)
+    out = np.zeros((2, n * 3 * rt.num_vertices), np.float32)
+    _skin(mm, _ALL_ROWS, rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions, rt.bind_normals,
+          rt.skin_count, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), out[0], out[1], True)
+    return out
+
+
+def test_code_for_cpus_without_avx512_gives_the_same_result(tmp_path):
+    """The kernel compiled with AVX-512 switched off (the shuffles lowered otherwise, no
+    non-temporal stores; a subprocess with its own numba cache) writes the same floats."""
+    import os
+    import subprocess
+    import sys
+
+    from llvmlite import binding
+
+    features = binding.get_host_cpu_features().flatten().split(",")
+    if "+avx512f" not in features:
+        pytest.skip("this CPU has no AVX-512: the kernel here already is the code without it")
+    # every AVX-512 feature off (any one left on would switch avx512f back on): AVX2 code
+    off = ",".join("-" + f[1:] if f[1:].startswith(("avx512", "avx10", "amx-avx512", "evex512")) else f
+                   for f in features)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=root, NUMBA_CPU_FEATURES=off)
+    out = tmp_path / "other.npy"
+    script = f"import numpy as np; from tests.test_speed_options import skin_fixture; np.save({str(out)!r}, skin_fixture())"
+    subprocess.run([sys.executable, "-c", script], env=env, cwd=root, check=True, timeout=600)
+    here = skin_fixture()
+    assert np.abs(here).max() > 0
+    np.testing.assert_array_equal(np.load(out), here)
