@@ -118,3 +118,35 @@ def test_segment_finds_the_key_before_t_like_searchsorted(spacing):
         else:
             want = int(np.searchsorted(times, t, side="right") - 1)
             assert k == want and 0.0 <= s < 1.0, (t, k, want)
+
+
+def test_slerp_matches_the_trigonometric_formula_at_every_angle():
+    """slerp_into's polynomial weights (angles up to SERIES_ABOVE) and its acos/sin branch both
+    give sin((1 - s) theta) a + sin(s theta) b over sin(theta), in float64."""
+    from numba import njit
+
+    from systems._quat import SERIES_ABOVE, slerp_into
+
+    @njit
+    def many(a, b, s, out):
+        for i in range(a.shape[0]):
+            slerp_into(out[i], a[i], b[i], s[i])
+
+    rng = np.random.default_rng(5)
+    m = 4000
+    a = rng.normal(size=(m, 4))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    # b at 4-D angles from 1e-4 rad to nearly pi/2 away from a (and its negation: the shorter arc)
+    angle = np.concatenate([np.geomspace(1e-4, 1.5, m // 2), np.arccos(SERIES_ABOVE) + rng.uniform(-1e-3, 1e-3, m // 2)])
+    perp = rng.normal(size=(m, 4))
+    perp -= np.sum(perp * a, axis=1, keepdims=True) * a
+    perp /= np.linalg.norm(perp, axis=1, keepdims=True)
+    b = np.cos(angle)[:, None] * a + np.sin(angle)[:, None] * perp
+    b[::3] *= -1
+    s = rng.uniform(0, 1, m)
+    out = np.zeros((m, 4))
+    many(a, b, s, out)
+    bb = np.where(np.sum(a * b, axis=1, keepdims=True) < 0, -b, b)
+    theta = np.arccos(np.clip(np.sum(a * bb, axis=1), -1, 1))[:, None]
+    expect = (np.sin((1 - s[:, None]) * theta) * a + np.sin(s[:, None] * theta) * bb) / np.sin(theta)
+    np.testing.assert_allclose(out, expect, atol=2e-9)
