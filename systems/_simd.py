@@ -72,7 +72,7 @@ def _has_avx512(context) -> bool:
     return flags.get("avx512f", False)
 
 
-def _stream_lines(builder, cols, kept, dptr, optr, at):
+def _stream_lines(builder, cols, kept, dptr, optr, at, first):
     """The AVX-512 part of :func:`transpose_stream`: one aligned line per row, see there."""
     i32 = ir.IntType(32)
     permute = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_F32XW, [_F32XW, _MASK, _F32XW]),
@@ -90,9 +90,8 @@ def _stream_lines(builder, cols, kept, dptr, optr, at):
                                              ir.Constant(_MASK, ir.Undefined), ir.Constant(_MASK, [0] * WIDTH)))
     # lane i of a line: element i - s of this column (i >= s), else element 16 - s + i of the previous one
     take = [builder.sub(ir.Constant(_MASK, [WIDTH + i for i in range(WIDTH)]), shifts[b]) for b in range(WIDTH)]
-    head = builder.icmp_signed("==", at, ir.Constant(_I64, 0))
-    with builder.if_else(head) as (first, later):
-        with first:  # elements 0 .. 15 - s of the row, in the line that holds its start
+    with builder.if_else(first) as (head, later):
+        with head:  # the column's first 16 - s elements, in the line that holds element at
             for b in range(WIDTH):
                 line = builder.call(permute, [cols[b], take[b], cols[b]])
                 mask = builder.icmp_unsigned(">=", _IOTA, shifts[b])
@@ -105,35 +104,37 @@ def _stream_lines(builder, cols, kept, dptr, optr, at):
 
 
 @intrinsic
-def transpose_stream(typingctx, src, start, dst, offsets, at, carry, carry_at, nontemporal):
+def transpose_stream(typingctx, src, start, dst, offsets, at, first, carry, carry_at, nontemporal):
     """Transpose the 16 x 16 matrix ``src[start:start + 256]`` (16 rows of 16) and write its
-    columns on as parts of 16 output rows.
+    column ``b`` as elements ``at .. at + 15`` of the output row that starts at
+    ``dst.flat[offsets[b]]``.
 
-    Column ``b`` holds elements ``at .. at + 15`` of the row that starts at ``dst.flat[offsets[b]]``
-    (``at`` a multiple of 16, calls in increasing ``at`` from 0 for each row); ``carry[carry_at +
-    16 * b:][:16]`` keeps the column for the next call. With AVX-512 every call stores, per
-    row, the one 64-byte-aligned line that ends ``s`` elements before the column does (``s`` the
-    row start's misalignment in floats: the last ``s`` elements of the previous column and the
-    first ``16 - s`` of this one), non-temporally (the line is not read first and evicts
-    nothing: for outputs larger than the caches); at ``at == 0`` that is a masked ordinary store
-    of the row's first ``16 - s`` elements. So after the row's last column, its last ``s``
-    elements are still only in ``carry`` (``carry[carry_at + 16 * b + 16 - s:][:s]``): the caller
-    writes them (and whatever follows). Without AVX-512, or when ``nontemporal`` is false, the
-    column is stored as it is (unaligned, ordinary stores) and the caller's write of the last
-    ``s`` elements repeats values already there. Rows must not overlap; repeated offsets (identical columns) are allowed. Non-temporal
+    A stream is a run of calls at ``at, at + 16, ...`` (``at`` a multiple of 16), ``first`` true
+    for its first call; ``carry[carry_at + 16 * b:][:16]`` keeps column ``b`` for the next call.
+    With AVX-512 and ``nontemporal`` each call stores, per row, the one 64-byte-aligned line that
+    ends ``s`` elements before the column (``s`` the row start's misalignment in floats): the
+    previous column's last ``s`` elements and this one's first ``16 - s``, non-temporally (the
+    line is not read first and evicts nothing: for outputs larger than the caches); a stream's
+    first call stores only its own ``16 - s`` elements (a masked ordinary store, leaving what is
+    before ``at`` alone). So after a stream's last call its last ``s`` elements are only in
+    ``carry`` (``carry[carry_at + 16 * b + 16 - s:][:s]``) and the caller writes them. Otherwise
+    (no AVX-512, or ``nontemporal`` false) the columns are stored as they are (unaligned,
+    ordinary stores) and that write by the caller repeats values already there.
+
+    Rows must not overlap; repeated offsets with identical columns are allowed. Non-temporal
     stores are weakly ordered: call :func:`store_fence` before another thread reads ``dst``.
     """
     if not (_is_float32_c(src) and _is_float32_c(dst) and _is_float32_c(carry) and isinstance(offsets, types.Array)
             and offsets.dtype == types.int64):
         return None
-    sig = types.void(src, types.int64, dst, offsets, types.int64, carry, types.int64, types.boolean)
+    sig = types.void(src, types.int64, dst, offsets, types.int64, types.boolean, carry, types.int64, types.boolean)
 
     def codegen(context, builder, signature, args):
-        src_v, start_v, dst_v, off_v, at_v, carry_v, carry_at_v, nt_v = args
+        src_v, start_v, dst_v, off_v, at_v, first_v, carry_v, carry_at_v, nt_v = args
         a = signature.args
         cols = _transpose(builder, _data(context, builder, a[0], src_v), start_v)
         dptr, optr = _data(context, builder, a[2], dst_v), _data(context, builder, a[3], off_v)
-        cptr = _data(context, builder, a[5], carry_v)
+        cptr = _data(context, builder, a[6], carry_v)
         kept = []
         for b in range(WIDTH):
             c = builder.gep(cptr, [builder.add(carry_at_v, ir.Constant(_I64, WIDTH * b))])
@@ -149,7 +150,7 @@ def transpose_stream(typingctx, src, start, dst, offsets, at, carry, carry_at, n
         else:
             with builder.if_else(nt_v) as (streaming, cached):
                 with streaming:
-                    _stream_lines(builder, cols, kept, dptr, optr, at_v)
+                    _stream_lines(builder, cols, kept, dptr, optr, at_v, first_v)
                 with cached:
                     plain()
         for b in range(WIDTH):

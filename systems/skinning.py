@@ -188,7 +188,12 @@ def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, 
     npal = palette_joints.shape[0]
     blocks = (n + LANES - 1) // LANES
     chunks = scratch.shape[0]
-    full = nv // RUN * 3 * RUN  # floats of a row written by transposes; the rest one by one
+    runs = (nv + RUN - 1) // RUN
+    full = nv // RUN  # runs of RUN vertices; a last, shorter one is written element by element
+    # A work unit is a block of characters and a range of its runs; a small crowd's blocks are
+    # split into parts (of at least 4 runs) so that every chunk gets about four units.
+    parts = max(1, min((4 * chunks + blocks - 1) // max(blocks, 1), runs // 4))
+    units = blocks * parts
     pos_at, nrm_at = address(out_pos) >> 2, address(out_nrm) >> 2  # in floats (4-byte aligned arrays)
     for c in prange(chunks):
         work = scratch[c]
@@ -197,13 +202,19 @@ def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, 
         out = work[(npal + 1) * 12 * LANES: (npal + 1) * 12 * LANES + 2 * NRM]
         carry = work[(npal + 1) * 12 * LANES + 2 * NRM:]  # positions, then normals: WIDTH per lane
         row_at = np.empty(LANES, np.int64)  # where each lane's row starts in out_pos / out_nrm
-        for blk in range(c * blocks // chunks, (c + 1) * blocks // chunks):
+        built = -1
+        for u in range(c * units // chunks, (c + 1) * units // chunks):
+            blk, part = u // parts, u % parts
             i0 = blk * LANES
             nb = min(LANES, n - i0)
-            _build_palette(model, rows, i0, nb, palette_joints, inverse_bind, pal)
-            for b in range(LANES):
-                row_at[b] = _row(rows, i0 + min(b, nb - 1)) * 3 * nv
-            for v0 in range(0, nv, RUN):
+            if blk != built:
+                _build_palette(model, rows, i0, nb, palette_joints, inverse_bind, pal)
+                for b in range(LANES):
+                    row_at[b] = _row(rows, i0 + min(b, nb - 1)) * 3 * nv
+                built = blk
+            r0, r1 = part * runs // parts, (part + 1) * runs // parts
+            for run in range(r0, r1):
+                v0 = run * RUN
                 nr = min(RUN, nv - v0)
                 for r in range(nr):
                     v = v0 + r
@@ -211,19 +222,23 @@ def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, 
                                  normals[v, 0], normals[v, 1], normals[v, 2], acc, out, r * 3 * LANES)
                 if nr == RUN:
                     for t in range(3):
-                        transpose_stream(out, t * WIDTH * LANES, out_pos, row_at, 3 * v0 + t * WIDTH, carry, 0, stream)
-                        transpose_stream(out, NRM + t * WIDTH * LANES, out_nrm, row_at, 3 * v0 + t * WIDTH, carry,
+                        at = 3 * v0 + t * WIDTH
+                        head = run == r0 and t == 0
+                        transpose_stream(out, t * WIDTH * LANES, out_pos, row_at, at, head, carry, 0, stream)
+                        transpose_stream(out, NRM + t * WIDTH * LANES, out_nrm, row_at, at, head, carry,
                                          WIDTH * LANES, stream)
-            for b in range(nb):  # the streams' last floats, then the last, shorter run
+            end = 3 * RUN * min(r1, full)  # where this unit's streams end
+            for b in range(nb):
                 at = row_at[b]
-                if full > 0:
+                if min(r1, full) > r0:  # the streams' last floats
                     sp = (pos_at + at) & (WIDTH - 1)
                     sn = (nrm_at + at) & (WIDTH - 1)
                     for e in range(sp):
-                        out_pos[at + full - sp + e] = carry[b * WIDTH + WIDTH - sp + e]
+                        out_pos[at + end - sp + e] = carry[b * WIDTH + WIDTH - sp + e]
                     for e in range(sn):
-                        out_nrm[at + full - sn + e] = carry[(LANES + b) * WIDTH + WIDTH - sn + e]
-                for e in range(3 * nv - full):
-                    out_pos[at + full + e] = out[e * LANES + b]
-                    out_nrm[at + full + e] = out[NRM + e * LANES + b]
+                        out_nrm[at + end - sn + e] = carry[(LANES + b) * WIDTH + WIDTH - sn + e]
+                if r1 == runs:  # the shorter last run, still staged
+                    for e in range(3 * nv - 3 * RUN * full):
+                        out_pos[at + 3 * RUN * full + e] = out[e * LANES + b]
+                        out_nrm[at + 3 * RUN * full + e] = out[NRM + e * LANES + b]
         store_fence()  # the streams' non-temporal stores are visible to every thread from here

@@ -107,9 +107,18 @@ def test_transpose_stream_writes_each_row_as_documented(nontemporal):
     from systems._simd import WIDTH, address, store_fence, transpose_stream
 
     @njit
+    def flush(dst, offsets, carry, base, end):  # the caller's part: a stream's last s floats
+        for b in range(WIDTH):
+            s = (base + offsets[b]) % WIDTH
+            for e in range(s):
+                dst[offsets[b] + end - s + e] = carry[WIDTH * WIDTH + WIDTH * b + WIDTH - s + e]
+
+    @njit
     def write(tiles, dst, offsets, carry, nt):
-        for t in range(tiles.shape[0]):
-            transpose_stream(tiles[t], 0, dst, offsets, WIDTH * t, carry, WIDTH * WIDTH, nt)
+        for t in range(tiles.shape[0]):  # two streams: the first column, then the other two
+            transpose_stream(tiles[t], 0, dst, offsets, WIDTH * t, t < 2, carry, WIDTH * WIDTH, nt)
+            if t == 0:
+                flush(dst, offsets, carry, address(dst) >> 2, WIDTH)
         store_fence()
         return address(dst)
 
@@ -122,11 +131,7 @@ def test_transpose_stream_writes_each_row_as_documented(nontemporal):
     offsets[-2:] = offsets[-3]  # repeated offsets: the last character of a partial block ...
     tiles.reshape(3, WIDTH, WIDTH)[:, :, -2:] = tiles.reshape(3, WIDTH, WIDTH)[:, :, -3:-2]  # ... and values
     carry = np.zeros(2 * WIDTH * WIDTH, np.float32)
-    base = write(tiles, dst, offsets, carry, nontemporal) >> 2
-    for b in range(WIDTH):  # the caller's part: the last s floats of the columns from carry
-        s = (base + offsets[b]) % WIDTH
-        kept = carry[WIDTH * WIDTH + WIDTH * b:][:WIDTH]
-        dst[offsets[b] + 3 * WIDTH - s: offsets[b] + 3 * WIDTH] = kept[WIDTH - s:]
+    flush(dst, offsets, carry, write(tiles, dst, offsets, carry, nontemporal) >> 2, 3 * WIDTH)
     columns = tiles.reshape(3, WIDTH, WIDTH).transpose(2, 0, 1).reshape(WIDTH, 3 * WIDTH)  # [b, element]
     for b in range(WIDTH):
         np.testing.assert_array_equal(dst[offsets[b]: offsets[b] + 3 * WIDTH], columns[b])
@@ -136,7 +141,7 @@ def test_transpose_stream_writes_each_row_as_documented(nontemporal):
     assert np.isnan(raw[~written]).all()  # nothing outside the rows' columns
 
 
-@pytest.mark.parametrize("vertices", [1, 15, 16, 17, 48, 53])
+@pytest.mark.parametrize("vertices", [1, 15, 16, 17, 48, 53, 203])
 @pytest.mark.parametrize("n", [1, LANES - 1, LANES + 1, 2 * LANES])
 def test_every_row_matches_numpy_at_block_and_run_edges(n, vertices):
     rng = np.random.default_rng(7 * n + vertices)
@@ -161,7 +166,7 @@ def test_every_row_matches_numpy_at_block_and_run_edges(n, vertices):
         np.testing.assert_allclose(c["normals"][i], nrm, atol=1e-4)
 
 
-@pytest.mark.parametrize("vertices", [16, 53])
+@pytest.mark.parametrize("vertices", [16, 53, 203])
 def test_streaming_stores_give_the_same_result(monkeypatch, vertices):
     import systems.skinning as sk
 
