@@ -3,8 +3,9 @@
 ``oslecs bench`` runs the workloads of :mod:`oslecs.bench_workloads` (CesiumMan one clip, a
 synthetic ozz-animation-shaped crowd, Fox two clips, a mixed crowd) at each crowd size, frame by
 frame interleaving: the current stages, the previous skinning stage (:mod:`oslecs.bench_reference`,
-up to ``--before-max`` characters) and a write-only fill of the skinned output's size (the
-bandwidth the skinning stage is compared with). A STREAM-style copy/fill runs at the start and
+up to ``--before-max`` characters) and write-only fills of the skinned output's size, with
+ordinary and with non-temporal stores (the bandwidth the skinning stage is compared with). A
+STREAM-style copy/fill runs at the start and
 the end; the naive numpy pipeline runs up to ``--naive-max`` characters. Writes JSON and a
 scaling plot (matplotlib, imported only then).
 """
@@ -21,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
+
+from systems._simd import WIDTH, address, store_fence, store_line
 
 from .errors import ApiError
 
@@ -79,20 +82,40 @@ def _fill(a, value):
 
 
 @njit(parallel=True, cache=True, nogil=True)
+def _fill_streaming(a, value):
+    """``a[:] = value`` with non-temporal 64-byte stores where the CPU has AVX-512 (the stores
+    the skinning stage uses for large outputs: they do not read the line first)."""
+    head = min(((-(address(a) >> 2)) & (WIDTH - 1)), a.shape[0])
+    for i in range(head):
+        a[i] = value
+    lines = (a.shape[0] - head) // WIDTH
+    for k in prange(lines):
+        store_line(a, head + WIDTH * k, value)
+    for i in range(head + WIDTH * lines, a.shape[0]):
+        a[i] = value
+    store_fence()
+
+
+@njit(parallel=True, cache=True, nogil=True)
 def _copy(src, dst):
     for i in prange(src.shape[0]):
         dst[i] = src[i]
 
 
 def stream(megabytes: float = 256, repeats: int = 10) -> dict:
-    """STREAM-style bandwidth in GB/s (medians): numba fill (bytes written), numba and numpy copy
-    (bytes read + written, as STREAM counts them; a plain store also reads the line first)."""
+    """STREAM-style bandwidth in GB/s (medians): numba fill (bytes written), the same with
+    non-temporal stores (bytes written; ordinary stores where the CPU has no AVX-512), numba and
+    numpy copy (bytes read + written, as STREAM counts them; a plain store also reads the line
+    first)."""
     n = int(megabytes * 1e6 / 4)
     a = np.ones(n, np.float32)
     b = np.zeros(n, np.float32)
     _fill(b, 2.0)
+    _fill_streaming(b, np.float32(2.0))
     _copy(a, b)
-    runs = {"numba_fill": (lambda: _fill(b, 3.0), 4 * n), "numba_copy": (lambda: _copy(a, b), 8 * n),
+    runs = {"numba_fill": (lambda: _fill(b, 3.0), 4 * n),
+            "numba_fill_nontemporal": (lambda: _fill_streaming(b, np.float32(3.0)), 4 * n),
+            "numba_copy": (lambda: _copy(a, b), 8 * n),
             "numpy_copy": (lambda: np.copyto(b, a), 8 * n)}
     samples = {k: [] for k in runs}
     for _ in range(repeats):
@@ -184,6 +207,7 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
         verts = sum(t.count * t.runtime.num_vertices for t in tables)
         fill = np.zeros(verts * 6, np.float32)
         builds.append(("fill", None, [], (("fill", lambda table, dt, a=fill: _fill(a, 1.0)),)))
+        builds.append(("fill_nt", None, [], (("fill", lambda table, dt, a=fill: _fill_streaming(a, np.float32(1.0))),)))
         timed = _measure([b if b[1] is not None else (b[0], _Clock(), [_FillTable()], b[3]) for b in builds],
                          frames, warmup, dt, True)
         after = timed["after"]
@@ -195,6 +219,9 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
                "skinned_vertices": verts,
                "vertices_per_second": verts / skin_s if skin_s > 0 else None,
                "fill_ms": timed["fill"]["total_ms"],
+               "streaming_fill_ms": timed["fill_nt"]["total_ms"],
+               "skin_fraction_of_streaming_fill_bandwidth": timed["fill_nt"]["total_ms"] / after["stages_ms"]["skin_meshes"]
+               if skin_s > 0 else None,
                "skin_fraction_of_fill_bandwidth": timed["fill"]["total_ms"] / after["stages_ms"]["skin_meshes"]
                if skin_s > 0 else None,
                "memory": _memory(tables)}
@@ -370,7 +397,8 @@ def format_table(report: dict) -> str:
     for key in ("bandwidth_start", "bandwidth_end"):
         bw = report.get(key)
         if bw:
-            lines.append(f"{key}: fill {bw['numba_fill_GBps']:.1f} GB/s, copy {bw['numba_copy_GBps']:.1f} GB/s "
+            lines.append(f"{key}: fill {bw['numba_fill_GBps']:.1f} GB/s, non-temporal fill "
+                         f"{bw.get('numba_fill_nontemporal_GBps', float('nan')):.1f} GB/s, copy {bw['numba_copy_GBps']:.1f} GB/s "
                          f"(numba), {bw['numpy_copy_GBps']:.1f} GB/s (numpy)")
     for t in report.get("targets", ()):
         v = t["value"]
@@ -601,7 +629,15 @@ def run_from_args(args) -> int:
                    stream_mb=16 if quick else 256)
     report["command"] = " ".join(["oslecs", *sys.argv[1:]]) if sys.argv and "bench" in sys.argv else None
     print(format_table(report))
-    _write(report, Path(args.out or "benchmarks/results/pipeline.json"))
+    out = Path(args.out or "benchmarks/results/pipeline.json")
+    _write(report, out)
+    from .bench_report import markdown
+
+    md = out.with_suffix(".md")
+    tmp = md.with_name(md.name + ".tmp")
+    tmp.write_text(markdown(report) + "\n")
+    tmp.replace(md)
+    print(f"wrote {md}")
     if not args.no_plot:
         plot(report, Path(args.plot))
     return 0

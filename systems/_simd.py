@@ -183,3 +183,26 @@ def address(typingctx, arr):
         return builder.ptrtoint(_data(context, builder, signature.args[0], args[0]), _I64)
 
     return types.int64(arr), codegen
+
+
+@intrinsic
+def store_line(typingctx, dst, at, value):
+    """``dst.flat[at:at + 16] = value``: one non-temporal 64-byte store where the CPU has AVX-512
+    (``dst.flat[at]`` must then be 64-byte aligned), an ordinary vector store elsewhere. For the
+    benchmark's write-bandwidth ceiling."""
+    if not _is_float32_c(dst):
+        return None
+
+    def codegen(context, builder, signature, args):
+        dst_v, at_v, value_v = args
+        p = builder.gep(_data(context, builder, signature.args[0], dst_v), [at_v])
+        line = builder.insert_element(ir.Constant(_F32XW, ir.Undefined), value_v, ir.Constant(ir.IntType(32), 0))
+        line = builder.shuffle_vector(line, ir.Constant(_F32XW, ir.Undefined), ir.Constant(_MASK, [0] * WIDTH))
+        if _has_avx512(context):
+            st = builder.store(line, builder.bitcast(p, _F32XW.as_pointer()), align=64)
+            st.set_metadata("nontemporal", builder.module.add_metadata([ir.Constant(ir.IntType(32), _NT)]))
+        else:
+            builder.store(line, builder.bitcast(p, _F32XW.as_pointer()), align=4)
+        return context.get_dummy_value()
+
+    return types.void(dst, types.int64, types.float32), codegen

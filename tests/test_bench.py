@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from oslecs.bench import bench, bench_pipeline, format_table, stream
 from oslecs.bench_reference import NaivePipeline
@@ -25,8 +26,9 @@ def test_bench_pipeline_report_shape():
     assert r["memory"]["output_bytes_per_character"] == model.mesh.num_vertices * 24
     assert r["memory"]["state_bytes_per_character"] > 0
     assert r["naive"]["max_vertex_difference"] < 1e-3
-    assert "naive" not in w["results"][2] and r["fill_ms"] >= 0
-    assert {"numba_fill_GBps", "numba_copy_GBps", "numpy_copy_GBps"} <= set(report["bandwidth_start"])
+    assert "naive" not in w["results"][2] and r["fill_ms"] >= 0 and r["streaming_fill_ms"] >= 0
+    assert {"numba_fill_GBps", "numba_fill_nontemporal_GBps", "numba_copy_GBps",
+            "numpy_copy_GBps"} <= set(report["bandwidth_start"])
     assert "skin" in format_table(report)
 
 
@@ -61,6 +63,18 @@ def test_naive_pipeline_matches_the_kernels_over_frames():
     np.testing.assert_allclose(world.normals(table.model), naive.normals, atol=2e-3)
 
 
+@pytest.mark.parametrize("length", [0, 5, 16, 1000])
+@pytest.mark.parametrize("offset", [0, 1, 3, 15])
+def test_streaming_fill_writes_every_element_and_nothing_else(length, offset):
+    from oslecs.bench import _fill_streaming
+
+    raw = np.zeros(length + 64, np.float32)
+    _fill_streaming(raw[offset: offset + length], np.float32(7.0))
+    expect = np.zeros_like(raw)
+    expect[offset: offset + length] = 7.0
+    np.testing.assert_array_equal(raw, expect)
+
+
 def test_stream_reports_bandwidth():
     bw = stream(1, repeats=2)
     assert bw["numba_copy_GBps"] > 0 and bw["megabytes"] == 1
@@ -76,6 +90,9 @@ def test_bench_cli_writes_json_and_plot(tmp_path, capsys):
     (w,) = report["workloads"]
     assert w["name"] == "model" and w["models"][0]["name"] == "Fox" and w["models"][0]["clips"] == ["Walk", "Run"]
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (tmp_path / "r" / "bench.md").read_text()  # the Markdown tables, beside the JSON
+    assert "### model: Fox" in md and "| 2 |" in md and "### targets" in md and "### bandwidth" in md
+    assert not list((tmp_path / "r").glob("*.tmp"))
     assert main(["bench", "--model", str(path), "--clips", "Walk", "Nope", "--out", str(out)]) == 2
     assert "Nope" in capsys.readouterr().err
 
