@@ -206,3 +206,20 @@ def store_line(typingctx, dst, at, value):
         return context.get_dummy_value()
 
     return types.void(dst, types.int64, types.float32), codegen
+
+
+@intrinsic
+def prefer_wide_vectors(typingctx):
+    """Ask LLVM to vectorise the function this is called in with 512-bit vectors where the CPU
+    has them (``"prefer-vector-width"="512"``; by default LLVM prefers 256-bit vectors on Intel
+    CPUs with AVX-512, so a 16-lane loop became two AVX2-width halves). Emits no code; has no
+    effect on CPUs without AVX-512. Call it in the body of a ``prange`` loop: numba compiles that
+    body as a function of its own."""
+    def codegen(context, builder, signature, args):
+        try:  # llvmlite checks function attributes against a fixed list: add the string attribute as such
+            set.add(builder.function.attributes, '"prefer-vector-width"="512"')
+        except Exception:  # noqa: BLE001 (a different llvmlite: keep its default vector width)
+            pass
+        return context.get_dummy_value()
+
+    return types.void(), codegen

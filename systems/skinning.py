@@ -6,7 +6,7 @@ import numpy as np
 from numba import njit, prange
 
 from ._quat import JIT
-from ._simd import WIDTH, address, store_fence, transpose_stream
+from ._simd import WIDTH, address, prefer_wide_vectors, store_fence, transpose_stream
 from .columns import live
 
 #: Characters skinned together: one SIMD lane each (two AVX2 / one AVX-512 register of float32).
@@ -196,6 +196,7 @@ def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, 
     units = blocks * parts
     pos_at, nrm_at = address(out_pos) >> 2, address(out_nrm) >> 2  # in floats (4-byte aligned arrays)
     for c in prange(chunks):
+        prefer_wide_vectors()  # the 16-lane loops in one AVX-512 register, not two halves
         work = scratch[c]
         pal = work[: npal * 12 * LANES].reshape((npal, 12 * LANES))
         acc = work[npal * 12 * LANES: (npal + 1) * 12 * LANES]

@@ -206,8 +206,8 @@ def skin_fixture():
 
 
 def test_code_for_cpus_without_avx512_gives_the_same_result(tmp_path):
-    """The kernel compiled with AVX-512 switched off (the shuffles lowered otherwise, no
-    non-temporal stores; a subprocess with its own numba cache) writes the same floats."""
+    """The kernel compiled with AVX-512 switched off (AVX2 code: the shuffles lowered otherwise,
+    no non-temporal stores; a subprocess with its own numba cache) gives the same result."""
     import os
     import subprocess
     import sys
@@ -227,4 +227,23 @@ def test_code_for_cpus_without_avx512_gives_the_same_result(tmp_path):
     subprocess.run([sys.executable, "-c", script], env=env, cwd=root, check=True, timeout=600)
     here = skin_fixture()
     assert np.abs(here).max() > 0
-    np.testing.assert_array_equal(np.load(out), here)
+    # not bit for bit: with fastmath the reciprocal square root of the normals is computed
+    # differently with 512-bit and 256-bit vectors (2.4e-7 seen)
+    np.testing.assert_allclose(np.load(out), here, rtol=0, atol=2e-6)
+
+
+def test_prefer_wide_vectors_marks_the_function_it_is_called_in():
+    from numba import njit
+
+    from systems._simd import prefer_wide_vectors
+
+    @njit
+    def scale(a):
+        prefer_wide_vectors()
+        for i in range(a.shape[0]):
+            a[i] *= 2.0
+
+    a = np.ones(40, np.float32)
+    scale(a)
+    np.testing.assert_array_equal(a, 2.0)
+    assert '"prefer-vector-width"="512"' in scale.inspect_llvm(scale.signatures[0])
