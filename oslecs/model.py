@@ -162,7 +162,8 @@ class Clip:
         First row in :attr:`values`; cubic-spline tracks hold three rows per key
         (in-tangent, value, out-tangent), the others one.
     times : (K,) float32
-        Key times in seconds, strictly increasing within a track.
+        Key times in seconds, strictly increasing within a track. Tracks with the same key times
+        share them (the same start), so a sampler searches them once per character.
     values : (R, 4) float32
         Key values; translation and scale use the first three columns, rotations are xyzw.
     component_flags : (J,) uint16
@@ -217,6 +218,7 @@ class Clip:
         flags = np.zeros(num_joints, np.uint16)
         moving = np.zeros(num_joints, np.uint16)
         all_times, all_values = [], []
+        shared_times = {}  # float32 bytes of a track's key times -> their start in the bank
         nkeys = nrows = 0
         last = 0.0
         for (joint, channel), (times, values, how) in sorted(tracks.items()):
@@ -251,15 +253,18 @@ class Clip:
                     vals = np.where(norms > 0, values / np.where(norms > 0, norms, 1), [0, 0, 0, 1])
             else:
                 vals = np.concatenate([values, np.zeros((len(values), 1))], axis=1)
-            start[joint, channel] = nkeys
+            key = np.asarray(times, np.float32).tobytes()  # tracks with the same key times share them
+            if key not in shared_times:
+                shared_times[key] = nkeys
+                all_times.append(times)
+                nkeys += len(times)
+            start[joint, channel] = shared_times[key]
             count[joint, channel] = len(times)
             interp[joint, channel] = code
             vstart[joint, channel] = nrows
             flags[joint] |= COMPONENT_BITS[channel]
             moving[joint] |= _moving_bits(vals, channel, code)
-            all_times.append(times)
             all_values.append(vals)
-            nkeys += len(times)
             nrows += len(vals)
             last = max(last, float(times[-1]))
         times_flat = np.concatenate(all_times) if all_times else np.zeros(0)

@@ -60,8 +60,9 @@ def _segment(times, k0, count, t):
 
 
 @njit(inline="always", **JIT)
-def _sample_vector(out, width, times, values, k0, count, v0, interp, t, is_rotation):
-    k, s = _segment(times, k0, count, t)
+def _sample_vector(out, width, times, values, k0, k, s, v0, interp, is_rotation):
+    """The track whose keys start at ``times[k0]`` and ``values[v0]``, between keys ``k`` and
+    ``k + 1`` at fraction ``s`` (:func:`_segment`)."""
     if interp == _CUBIC:
         a = v0 + 3 * k + 1
         if s == 0.0:
@@ -112,25 +113,35 @@ def _sample(clip, sample_time, key_start, key_count, value_start, interp, times,
             if c < 0:
                 continue
             t = sample_time[i, layer]
+            searched, k, s = -1, 0, 0.0  # tracks sharing key times (one start) share the search
             for j in range(joints):
                 k0 = key_start[c, j, 0]
                 if k0 < 0:
                     for d in range(3):
                         out_t[i, layer, j, d] = rest_t[j, d]
                 else:
-                    _sample_vector(out_t[i, layer, j], 3, times, values, k0, key_count[c, j, 0],
-                                   value_start[c, j, 0], interp[c, j, 0], t, False)
+                    if k0 != searched:
+                        k, s = _segment(times, k0, key_count[c, j, 0], t)
+                        searched = k0
+                    _sample_vector(out_t[i, layer, j], 3, times, values, k0, k, s, value_start[c, j, 0],
+                                   interp[c, j, 0], False)
                 k0 = key_start[c, j, 1]
                 if k0 < 0:
                     for d in range(4):
                         out_r[i, layer, j, d] = rest_r[j, d]
                 else:
-                    _sample_vector(out_r[i, layer, j], 4, times, values, k0, key_count[c, j, 1],
-                                   value_start[c, j, 1], interp[c, j, 1], t, True)
+                    if k0 != searched:
+                        k, s = _segment(times, k0, key_count[c, j, 1], t)
+                        searched = k0
+                    _sample_vector(out_r[i, layer, j], 4, times, values, k0, k, s, value_start[c, j, 1],
+                                   interp[c, j, 1], True)
                 k0 = key_start[c, j, 2]
                 if k0 < 0:
                     for d in range(3):
                         out_s[i, layer, j, d] = rest_s[j, d]
                 else:
-                    _sample_vector(out_s[i, layer, j], 3, times, values, k0, key_count[c, j, 2],
-                                   value_start[c, j, 2], interp[c, j, 2], t, False)
+                    if k0 != searched:
+                        k, s = _segment(times, k0, key_count[c, j, 2], t)
+                        searched = k0
+                    _sample_vector(out_s[i, layer, j], 3, times, values, k0, k, s, value_start[c, j, 2],
+                                   interp[c, j, 2], False)

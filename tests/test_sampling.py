@@ -150,3 +150,33 @@ def test_slerp_matches_the_trigonometric_formula_at_every_angle():
     theta = np.arccos(np.clip(np.sum(a * bb, axis=1), -1, 1))[:, None]
     expect = (np.sin((1 - s[:, None]) * theta) * a + np.sin(s[:, None] * theta) * bb) / np.sin(theta)
     np.testing.assert_allclose(out, expect, atol=2e-9)
+
+
+def test_tracks_with_the_same_key_times_share_them_and_sample_alike():
+    from oslecs.model import SCALE, TRANSLATION
+
+    sk = random_skeleton(np.random.default_rng(2), 4)
+    rng = np.random.default_rng(3)
+    a = np.array([0.0, 0.3, 0.5, 1.2])
+    b = np.array([0.0, 0.4, 1.2])
+    quats = rng.normal(size=(4, 4))
+    tracks = {(0, TRANSLATION): (a, rng.normal(size=(4, 3)), "LINEAR"),
+              (1, ROTATION): (a.copy(), quats, "LINEAR"),  # equal times, another array
+              (2, SCALE): (b, rng.uniform(0.5, 2, size=(3, 3)), "LINEAR"),
+              (3, ROTATION): (b, quats[:3], "STEP"),
+              (3, TRANSLATION): (a[:3], rng.normal(size=(3, 3)), "LINEAR")}  # a prefix of a: not shared
+    clip = Clip.from_tracks("c", 4, tracks)
+    start = clip.track_key_start
+    assert start[0, TRANSLATION] == start[1, ROTATION] and start[2, SCALE] == start[3, ROTATION]
+    assert len({start[0, TRANSLATION], start[2, SCALE], start[3, TRANSLATION]}) == 3
+    assert len(clip.times) == 4 + 3 + 3
+    for j, ch in tracks:
+        np.testing.assert_allclose(clip.track(j, ch)[0], tracks[j, ch][0])
+    model = Model(name="m", skeleton=sk, mesh=bone_mesh(sk), clips={"c": clip})
+    times = np.linspace(-0.1, 1.3, 29)
+    t, q, s = sampled_layer(model, "c", times)
+    for i, ti in enumerate(times):
+        et, eq, es = expected(model, "c", min(max(ti, 0.0), 1.2))
+        np.testing.assert_allclose(t[i], et, atol=2e-5, rtol=1e-5)
+        np.testing.assert_allclose(s[i], es, atol=2e-5, rtol=1e-5)
+        assert same_rotation(q[i], eq, 2e-5), ti
