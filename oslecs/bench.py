@@ -1,13 +1,15 @@
 """The benchmark harness: median time per stage per frame, at several crowd sizes, per workload.
 
 ``oslecs bench`` runs the workloads of :mod:`oslecs.bench_workloads` (CesiumMan one clip, a
-synthetic ozz-animation-shaped crowd, Fox two clips, a mixed crowd) at each crowd size, frame by
-frame interleaving: the current stages, the previous skinning stage (:mod:`oslecs.bench_reference`,
-up to ``--before-max`` characters) and write-only fills of the skinned output's size, with
+synthetic ozz-animation-shaped crowd, Fox two clips, a mixed crowd). For each workload, every
+size's worlds are built first and their frames interleaved, one frame of each in turn, so that
+all sizes are measured on the same (noisy) machine: the current stages, the previous skinning
+stage (:mod:`oslecs.bench_reference`, up to ``--before-max`` characters), for a mixed workload
+the same counts one model per world, and write-only fills of each size's skinned output, with
 ordinary and with non-temporal stores (the bandwidth the skinning stage is compared with). A
-STREAM-style copy/fill runs at the start and
-the end; the naive numpy pipeline runs up to ``--naive-max`` characters. Writes JSON and a
-scaling plot (matplotlib, imported only then).
+STREAM-style copy/fill runs at the start and the end; the naive numpy pipeline runs up to
+``--naive-max`` characters. Writes JSON, Markdown tables and a scaling plot (matplotlib,
+imported only then).
 """
 
 from __future__ import annotations
@@ -164,13 +166,19 @@ def _memory(tables) -> dict:
             "removed_skin_matrices_bytes_per_character": before / per, "shared_bytes_per_model": shared / len(tables)}
 
 
-def _measure(builds, frames, warmup, dt, before) -> list:
-    """Interleave frames of every (label, world, tables, stages) in ``builds``; medians in ms."""
+def _measure(builds, frames, warmup, dt, settle=1) -> list:
+    """Interleave frames of every (label, world, tables, stages) in ``builds``; medians in ms.
+
+    Each build's turn is ``settle`` untimed frames and one timed frame: the timed frame sees its
+    own data in the caches and the threads awake, as in a loop of frames of one crowd (the steady
+    state the figures describe), while the turns of all builds alternate in time."""
     totals = {label: [] for label, *_ in builds}
     per_stage = {label: {name: [] for name, _ in stages} for label, _, _, stages in builds}
     for f in range(warmup + frames):
         for label, world, tables, stages in builds:
             samples = {name: 0.0 for name, _ in stages}
+            for _ in range(settle):
+                _frame(world, tables, dt, stages, dict(samples))
             _frame(world, tables, dt, stages, samples)
             if f >= warmup:
                 totals[label].append(sum(samples.values()))
@@ -190,26 +198,38 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
     from .bench_reference import skin_before
     from .bench_workloads import Workload, build_world, split
 
-    results = []
+    # Every size's worlds are built first and their frames interleaved (one frame of each build
+    # in turn), so the per-character costs of different sizes see the same machine.
+    builds, worlds = [], {}
+    need = 0
     for n in sizes:
         world, tables = build_world(workload, n, seed)
-        builds = [("after", world, tables, FRAME)]
+        worlds[n] = tables
+        builds.append((f"{n}:after", world, tables, FRAME))
         if n <= before_max:
             w2, t2 = build_world(workload, n, seed)
             bufs = {id(t): np.zeros((max(t.count, 1), t.runtime.num_palette, 3, 4), np.float32) for t in t2}
             old = [(name, stage) if name != "skin_meshes" else
                    (name, lambda table, dt=0.0, bufs=bufs: skin_before(table, bufs[id(table)])) for name, stage in FRAME]
-            builds.append(("before", w2, t2, old))
+            builds.append((f"{n}:before", w2, t2, old))
         if len(workload.groups) > 1:  # the same counts of each model, one model per world
             for g, count in zip(workload.groups, split(n, workload.groups)):
                 w3, t3 = build_world(Workload(g.model.name, "", [g]), count, seed)
-                builds.append((f"alone:{g.model.name}", w3, t3, FRAME))
+                builds.append((f"{n}:alone:{g.model.name}", w3, t3, FRAME))
+        need = max(need, 6 * sum(t.count * t.runtime.num_vertices for t in tables))
+    fill = np.zeros(need, np.float32)  # write-only fills of each size's output bytes, in one buffer
+    for n in sizes:
+        a = fill[: 6 * sum(t.count * t.runtime.num_vertices for t in worlds[n])]
+        builds.append((f"{n}:fill", _Clock(), [_FillTable()], (("fill", lambda table, dt, a=a: _fill(a, 1.0)),)))
+        builds.append((f"{n}:fill_nt", _Clock(), [_FillTable()],
+                       (("fill", lambda table, dt, a=a: _fill_streaming(a, np.float32(1.0))),)))
+    timed_all = _measure(builds, frames, warmup, dt)
+    del builds
+    results = []
+    for n in sizes:
+        tables = worlds[n]
+        timed = {k.split(":", 1)[1]: v for k, v in timed_all.items() if k.split(":", 1)[0] == str(n)}
         verts = sum(t.count * t.runtime.num_vertices for t in tables)
-        fill = np.zeros(verts * 6, np.float32)
-        builds.append(("fill", None, [], (("fill", lambda table, dt, a=fill: _fill(a, 1.0)),)))
-        builds.append(("fill_nt", None, [], (("fill", lambda table, dt, a=fill: _fill_streaming(a, np.float32(1.0))),)))
-        timed = _measure([b if b[1] is not None else (b[0], _Clock(), [_FillTable()], b[3]) for b in builds],
-                         frames, warmup, dt, True)
         after = timed["after"]
         skin_s = after["stages_ms"]["skin_meshes"] / 1e3
         total_s = after["total_ms"] / 1e3
@@ -247,7 +267,7 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
             row["naive"]["ratio"] = (row["naive"]["per_character_us"] / row["per_character_us"]
                                      if row["per_character_us"] > 0 else None)
         results.append(row)
-        del world, tables, builds, fill
+    del worlds, fill
     return {"name": workload.name, "description": workload.description,
             "models": [{"name": g.model.name, "joints": g.model.skeleton.num_joints,
                         "palette": len(g.model.mesh.palette_joints), "vertices": g.model.mesh.num_vertices,

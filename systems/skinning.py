@@ -16,10 +16,11 @@ LANES = WIDTH
 RUN = 16
 NRM = 3 * RUN * LANES  # the staged normals follow the staged positions
 #: Output bytes (positions + normals of one model's crowd) above which the skinned vertices bypass
-#: the caches: non-temporal stores, on CPUs with AVX-512 (elsewhere this has no effect). On the
-#: project's machine they were faster above about 20 MB (1,000 CesiumMan: 0.8x the time) and
-#: slower below (100 CesiumMan, 7.9 MB: 1.25x), where the output stays cached. -1: never.
-STREAM_ABOVE = 24 << 20
+#: the caches: non-temporal stores, on CPUs with AVX-512 (elsewhere this has no effect). About one
+#: core's L2 here: in the benchmark, with other crowds' frames in between, an 8 MB output (100
+#: CesiumMan) was written at DRAM speed with ordinary stores and skinned in 1.5-2.0 ms, 1.16 ms
+#: with these; 1,000 CesiumMan took 0.8x the time. -1: never.
+STREAM_ABOVE = 4 << 20
 
 
 def skin_meshes(table, dt: float = 0.0) -> None:
