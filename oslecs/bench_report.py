@@ -92,10 +92,11 @@ def _targets(report) -> list:
 def markdown(report: dict) -> str:
     m = report.get("machine", {})
     th = m.get("numba_threads", {})
-    lines = [f"Command: `{report.get('command') or 'oslecs bench'}`; {report.get('frames')} frames after "
-             f"{report.get('warmup')} warm-up, medians. Machine: {m.get('cpu')}, {m.get('cpus')} CPUs, numba "
-             f"{th.get('threads')} threads ({th.get('layer')}); load average {_f(report.get('load_average_start'), 2)} at "
-             f"the start, {_f(report.get('load_average_end'), 2)} at the end.", ""]
+    head = (f"Command: `{report.get('command') or 'oslecs bench'}`; {report.get('frames')} frames after "
+            f"{report.get('warmup')} warm-up, medians. Machine: {m.get('cpu')}, {m.get('cpus')} CPUs, numba "
+            f"{th.get('threads')} threads ({th.get('layer')}); load average "
+            f"{_f(report.get('load_average_start'), 2)} at the start, {_f(report.get('load_average_end'), 2)} at the end.")
+    lines = [head, ""]
     for w in report["workloads"]:
         lines += _workload(w)
     lines += _mixed(report) + _memory(report) + _bandwidth(report) + _targets(report)

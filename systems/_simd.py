@@ -1,16 +1,17 @@
-"""16 x 16 float32 transposes for the kernels, written as LLVM vector code.
+"""Vector code for the kernels that numba cannot express, written with llvmlite.
 
 numba has no vector types, and LLVM does not turn a strided copy loop into shuffles: copying
 the skinning kernel's staged outputs (lane = character) out to each character's row with scalar
-loads and stores took twice as long as computing them. The functions here load 16 rows of 16
-floats and transpose them with four rounds of perfect-shuffle interleaves (64 two-source
+loads and stores took twice as long as computing them. :func:`transpose_stream` loads 16 rows of
+16 floats, transposes them with four rounds of perfect-shuffle interleaves (64 two-source
 shuffles: one ``vpermt2ps`` each with AVX-512, a few instructions each on AVX2 or NEON; LLVM
-lowers the generic vector code to whatever the CPU has).
-
-:func:`transpose_stream` writes the 16 columns as 16 streams, one per output row, with
-whole-cache-line non-temporal stores where the CPU has AVX-512 and the caller asks for them (a
-store that does not first read the line it overwrites, for outputs far larger than the caches,
-written and not read by the frame); see its docstring.
+lowers the generic vector code to whatever the CPU has) and writes the 16 columns as parts of 16
+output rows, with whole-cache-line non-temporal stores where the CPU has AVX-512 and the caller
+asks for them (stores that do not first read the line they overwrite: for outputs far larger
+than the caches, written and not read by the frame). Also here: :func:`store_fence` (after
+non-temporal stores), :func:`address` (an array's address, for alignment), :func:`store_line`
+(the benchmark's non-temporal fill) and :func:`prefer_wide_vectors` (512-bit vectors for the
+function it is called in).
 
 A note for whoever edits this file: numba's on-disk cache of a kernel is keyed to the kernel's
 own source file, not to the helpers it inlines. After changing this module (or ``_quat.py``),

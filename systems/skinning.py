@@ -9,7 +9,7 @@ from ._quat import JIT
 from ._simd import WIDTH, address, prefer_wide_vectors, store_fence, transpose_stream
 from .columns import live
 
-#: Characters skinned together: one SIMD lane each (two AVX2 / one AVX-512 register of float32).
+#: Characters skinned together: one SIMD lane each (one AVX-512 / two AVX2 registers of float32).
 LANES = WIDTH
 #: Vertices computed before they are copied out: 3 x RUN floats per character, a whole number of
 #: 16 x 16 transposes (RUN = 16: three for positions, three for normals).
@@ -84,8 +84,9 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
 # Outputs are staged out[(3 * r + c) * LANES + b] for vertex r of the run and coordinate c (the
 # normals NRM further on): for character b the run's 48 floats are a column of that 48 x LANES
 # matrix, streamed to its row by three transposes (lanes past the last character write the same
-# values to the same place as the last one). The streams leave the last few floats of each full
-# run in `carry` (see systems._simd.transpose_stream); they are written with the last, shorter run.
+# values to the same place as the last one). A work unit's streams leave their last few floats in
+# `carry` (see systems._simd.transpose_stream); the unit writes them, and the mesh's last, shorter
+# run, element by element.
 
 
 @njit(inline="always", **JIT)

@@ -186,6 +186,7 @@ def test_streaming_stores_give_the_same_result(monkeypatch, vertices):
     np.testing.assert_array_equal(results[0][1], results[1][1])
     pos, nrm = skin(model.mesh, table.columns["model_matrices"][n - 1].astype(float))
     np.testing.assert_allclose(results[1][0][n - 1], pos, atol=1e-4, rtol=1e-5)
+    np.testing.assert_allclose(results[1][1][n - 1], nrm, atol=1e-4)
 
 
 def skin_fixture():
