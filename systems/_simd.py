@@ -73,7 +73,12 @@ def _has_avx512(context) -> bool:
     return flags.get("avx512f", False)
 
 
-def _stream_lines(builder, cols, kept, dptr, optr, at, first):
+def _lane(builder, b, lanes):
+    """``if b < lanes:`` (columns past ``lanes`` are not stored)."""
+    return builder.if_then(builder.icmp_signed("<", ir.Constant(_I64, b), lanes), likely=True)
+
+
+def _stream_lines(builder, cols, kept, dptr, optr, at, first, lanes):
     """The AVX-512 part of :func:`transpose_stream`: one aligned line per row, see there."""
     i32 = ir.IntType(32)
     permute = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_F32XW, [_F32XW, _MASK, _F32XW]),
@@ -94,21 +99,23 @@ def _stream_lines(builder, cols, kept, dptr, optr, at, first):
     with builder.if_else(first) as (head, later):
         with head:  # the column's first 16 - s elements, in the line that holds element at
             for b in range(WIDTH):
-                line = builder.call(permute, [cols[b], take[b], cols[b]])
-                mask = builder.icmp_unsigned(">=", _IOTA, shifts[b])
-                builder.call(masked_store, [line, lines[b], ir.Constant(i32, 4), mask])
+                with _lane(builder, b, lanes):
+                    line = builder.call(permute, [cols[b], take[b], cols[b]])
+                    mask = builder.icmp_unsigned(">=", _IOTA, shifts[b])
+                    builder.call(masked_store, [line, lines[b], ir.Constant(i32, 4), mask])
         with later:
             for b in range(WIDTH):
-                line = builder.call(permute, [builder.load(kept[b], align=4), take[b], cols[b]])
-                st = builder.store(line, builder.bitcast(lines[b], _F32XW.as_pointer()), align=64)
-                st.set_metadata("nontemporal", nontemporal)
+                with _lane(builder, b, lanes):
+                    line = builder.call(permute, [builder.load(kept[b], align=4), take[b], cols[b]])
+                    st = builder.store(line, builder.bitcast(lines[b], _F32XW.as_pointer()), align=64)
+                    st.set_metadata("nontemporal", nontemporal)
 
 
 @intrinsic
-def transpose_stream(typingctx, src, start, dst, offsets, at, first, carry, carry_at, nontemporal):
+def transpose_stream(typingctx, src, start, dst, offsets, lanes, at, first, carry, carry_at, nontemporal):
     """Transpose the 16 x 16 matrix ``src[start:start + 256]`` (16 rows of 16) and write its
-    column ``b`` as elements ``at .. at + 15`` of the output row that starts at
-    ``dst.flat[offsets[b]]``.
+    column ``b`` for ``b < lanes`` as elements ``at .. at + 15`` of the output row that starts at
+    ``dst.flat[offsets[b]]`` (the other columns are kept in ``carry`` only).
 
     A stream is a run of calls at ``at, at + 16, ...`` (``at`` a multiple of 16), ``first`` true
     for its first call; ``carry[carry_at + 16 * b:][:16]`` keeps column ``b`` for the next call.
@@ -122,20 +129,22 @@ def transpose_stream(typingctx, src, start, dst, offsets, at, first, carry, carr
     (no AVX-512, or ``nontemporal`` false) the columns are stored as they are (unaligned,
     ordinary stores) and that write by the caller repeats values already there.
 
-    Rows must not overlap; repeated offsets with identical columns are allowed. Non-temporal
+    Rows must not overlap (repeated offsets with identical columns are allowed, but storing one
+    line many times is slow: pass ``lanes`` instead). Non-temporal
     stores are weakly ordered: call :func:`store_fence` before another thread reads ``dst``.
     """
     if not (_is_float32_c(src) and _is_float32_c(dst) and _is_float32_c(carry) and isinstance(offsets, types.Array)
             and offsets.dtype == types.int64):
         return None
-    sig = types.void(src, types.int64, dst, offsets, types.int64, types.boolean, carry, types.int64, types.boolean)
+    sig = types.void(src, types.int64, dst, offsets, types.int64, types.int64, types.boolean, carry, types.int64,
+                     types.boolean)
 
     def codegen(context, builder, signature, args):
-        src_v, start_v, dst_v, off_v, at_v, first_v, carry_v, carry_at_v, nt_v = args
+        src_v, start_v, dst_v, off_v, lanes_v, at_v, first_v, carry_v, carry_at_v, nt_v = args
         a = signature.args
         cols = _transpose(builder, _data(context, builder, a[0], src_v), start_v)
         dptr, optr = _data(context, builder, a[2], dst_v), _data(context, builder, a[3], off_v)
-        cptr = _data(context, builder, a[6], carry_v)
+        cptr = _data(context, builder, a[7], carry_v)
         kept = []
         for b in range(WIDTH):
             c = builder.gep(cptr, [builder.add(carry_at_v, ir.Constant(_I64, WIDTH * b))])
@@ -143,15 +152,16 @@ def transpose_stream(typingctx, src, start, dst, offsets, at, first, carry, carr
 
         def plain():  # the column as it is: unaligned ordinary stores
             for b in range(WIDTH):
-                p = _lane_pointer(builder, dptr, optr, b, at_v)
-                builder.store(cols[b], builder.bitcast(p, _F32XW.as_pointer()), align=4)
+                with _lane(builder, b, lanes_v):
+                    p = _lane_pointer(builder, dptr, optr, b, at_v)
+                    builder.store(cols[b], builder.bitcast(p, _F32XW.as_pointer()), align=4)
 
         if not _has_avx512(context):
             plain()
         else:
             with builder.if_else(nt_v) as (streaming, cached):
                 with streaming:
-                    _stream_lines(builder, cols, kept, dptr, optr, at_v, first_v)
+                    _stream_lines(builder, cols, kept, dptr, optr, at_v, first_v, lanes_v)
                 with cached:
                     plain()
         for b in range(WIDTH):

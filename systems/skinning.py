@@ -83,8 +83,8 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
 # Lanes past the last character repeat it, so every character goes through the same code.
 # Outputs are staged out[(3 * r + c) * LANES + b] for vertex r of the run and coordinate c (the
 # normals NRM further on): for character b the run's 48 floats are a column of that 48 x LANES
-# matrix, streamed to its row by three transposes (lanes past the last character write the same
-# values to the same place as the last one). A work unit's streams leave their last few floats in
+# matrix, streamed to its row by three transposes (lanes past the last character are not stored:
+# storing one line many times made a partial block cost more than a full one). A work unit's streams leave their last few floats in
 # `carry` (see systems._simd.transpose_stream); the unit writes them, and the mesh's last, shorter
 # run, element by element.
 
@@ -227,8 +227,8 @@ def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, 
                     for t in range(3):
                         at = 3 * v0 + t * WIDTH
                         head = run == r0 and t == 0
-                        transpose_stream(out, t * WIDTH * LANES, out_pos, row_at, at, head, carry, 0, stream)
-                        transpose_stream(out, NRM + t * WIDTH * LANES, out_nrm, row_at, at, head, carry,
+                        transpose_stream(out, t * WIDTH * LANES, out_pos, row_at, nb, at, head, carry, 0, stream)
+                        transpose_stream(out, NRM + t * WIDTH * LANES, out_nrm, row_at, nb, at, head, carry,
                                          WIDTH * LANES, stream)
             end = 3 * RUN * min(r1, full)  # where this unit's streams end
             for b in range(nb):

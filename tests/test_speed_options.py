@@ -100,25 +100,26 @@ def test_every_influence_count_and_zero_weight_vertices(influences):
     np.testing.assert_array_equal(c["vertices"][:n, 3], 0.0)
 
 
+@pytest.mark.parametrize("lanes", [16, 11])
 @pytest.mark.parametrize("nontemporal", [False, True])
-def test_transpose_stream_writes_each_row_as_documented(nontemporal):
+def test_transpose_stream_writes_each_row_as_documented(nontemporal, lanes):
     from numba import njit
 
     from systems._simd import WIDTH, address, store_fence, transpose_stream
 
     @njit
-    def flush(dst, offsets, carry, base, end):  # the caller's part: a stream's last s floats
-        for b in range(WIDTH):
+    def flush(dst, offsets, lanes, carry, base, end):  # the caller's part: a stream's last s floats
+        for b in range(lanes):
             s = (base + offsets[b]) % WIDTH
             for e in range(s):
                 dst[offsets[b] + end - s + e] = carry[WIDTH * WIDTH + WIDTH * b + WIDTH - s + e]
 
     @njit
-    def write(tiles, dst, offsets, carry, nt):
+    def write(tiles, dst, offsets, lanes, carry, nt):
         for t in range(tiles.shape[0]):  # two streams: the first column, then the other two
-            transpose_stream(tiles[t], 0, dst, offsets, WIDTH * t, t < 2, carry, WIDTH * WIDTH, nt)
+            transpose_stream(tiles[t], 0, dst, offsets, lanes, WIDTH * t, t < 2, carry, WIDTH * WIDTH, nt)
             if t == 0:
-                flush(dst, offsets, carry, address(dst) >> 2, WIDTH)
+                flush(dst, offsets, lanes, carry, address(dst) >> 2, WIDTH)
         store_fence()
         return address(dst)
 
@@ -128,17 +129,17 @@ def test_transpose_stream_writes_each_row_as_documented(nontemporal):
     raw = np.full(WIDTH * length + 40, np.nan, np.float32)
     dst = raw[3: 3 + WIDTH * length]  # rows start at every misalignment
     offsets = (rng.permutation(WIDTH) * length).astype(np.int64)
-    offsets[-2:] = offsets[-3]  # repeated offsets: the last character of a partial block ...
-    tiles.reshape(3, WIDTH, WIDTH)[:, :, -2:] = tiles.reshape(3, WIDTH, WIDTH)[:, :, -3:-2]  # ... and values
+    if lanes == WIDTH:  # repeated offsets with identical columns are allowed
+        offsets[-2:] = offsets[-3]
+        tiles.reshape(3, WIDTH, WIDTH)[:, :, -2:] = tiles.reshape(3, WIDTH, WIDTH)[:, :, -3:-2]
     carry = np.zeros(2 * WIDTH * WIDTH, np.float32)
-    flush(dst, offsets, carry, write(tiles, dst, offsets, carry, nontemporal) >> 2, 3 * WIDTH)
+    flush(dst, offsets, lanes, carry, write(tiles, dst, offsets, lanes, carry, nontemporal) >> 2, 3 * WIDTH)
     columns = tiles.reshape(3, WIDTH, WIDTH).transpose(2, 0, 1).reshape(WIDTH, 3 * WIDTH)  # [b, element]
-    for b in range(WIDTH):
-        np.testing.assert_array_equal(dst[offsets[b]: offsets[b] + 3 * WIDTH], columns[b])
     written = np.zeros(raw.size, bool)
-    for b in range(WIDTH):
+    for b in range(lanes):
+        np.testing.assert_array_equal(dst[offsets[b]: offsets[b] + 3 * WIDTH], columns[b])
         written[3 + offsets[b]: 3 + offsets[b] + 3 * WIDTH] = True
-    assert np.isnan(raw[~written]).all()  # nothing outside the rows' columns
+    assert np.isnan(raw[~written]).all()  # nothing outside the stored rows' columns
 
 
 @pytest.mark.parametrize("vertices", [1, 15, 16, 17, 48, 53, 203])
