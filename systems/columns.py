@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 
@@ -40,6 +42,14 @@ def column_specs(layers: int, joints: int, palette: int, vertices: int) -> dict:
     }
 
 
+@lru_cache(maxsize=256)
+def _checks(layers: int, joints: int, palette: int, vertices: int) -> dict:
+    """name -> (shape, dtype) of :func:`column_specs`, once per table shape (``live`` runs per stage
+    and frame)."""
+    return {name: (shape, np.dtype(dtype)) for name, (shape, dtype, _) in
+            column_specs(layers, joints, palette, vertices).items()}
+
+
 def live(table, stage: str, *names):
     """The live rows ``[:table.count]`` of the named columns, after checking what a kernel assumes.
 
@@ -47,12 +57,12 @@ def live(table, stage: str, *names):
     fewer rows than ``table.count``, or is not C-contiguous.
     """
     rt = table.runtime
-    specs = column_specs(table.columns["layer_clip"].shape[1], rt.num_joints, rt.num_palette, rt.num_vertices)
+    specs = _checks(table.columns["layer_clip"].shape[1], rt.num_joints, rt.num_palette, rt.num_vertices)
     n = table.count
     out = []
     for name in names:
         arr = table.columns.get(name)
-        shape, dtype, _ = specs[name]
+        shape, dtype = specs[name]
         if arr is None:
             raise ValueError(f"{stage}: the table has no column {name!r}")
         if arr.dtype != dtype or arr.shape[1:] != shape or arr.shape[0] < n or not arr.flags.c_contiguous:
