@@ -198,8 +198,9 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
     from .bench_reference import skin_before
     from .bench_workloads import Workload, build_world, split
 
-    # Every size's worlds are built first and their frames interleaved (one frame of each build
-    # in turn), so the per-character costs of different sizes see the same machine.
+    # Every size's worlds are built first and their frames interleaved (a settling and a timed
+    # frame of each build in turn), so the per-character costs of different sizes see the same machine.
+    sizes = list(dict.fromkeys(sizes))  # each size once: it labels its builds
     builds, worlds = [], {}
     need = 0
     for n in sizes:
