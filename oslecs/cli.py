@@ -174,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_info)
     p = sub.add_parser("bench", help="measure every stage at several crowd sizes",
                        description="Run the benchmark harness: median time per stage per frame after warm-up, "
-                                   "for each crowd size; prints a table and writes JSON.",
+                                   "for each crowd size; prints a table and writes JSON, Markdown tables and a plot.",
                        epilog=EXAMPLES["bench"], formatter_class=argparse.RawDescriptionHelpFormatter)
     from .bench import add_arguments
 
