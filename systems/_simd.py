@@ -11,7 +11,10 @@ asks for them (stores that do not first read the line they overwrite: for output
 than the caches, written and not read by the frame). Also here: :func:`store_fence` (after
 non-temporal stores), :func:`address` (an array's address, for alignment), :func:`store_line`
 (the benchmark's non-temporal fill) and :func:`prefer_wide_vectors` (512-bit vectors for the
-function it is called in).
+function it is called in); for skinning one character with lane = vertex, :func:`blend_rows`
+(a vertex's blended matrix as one vector), :func:`transpose16`, :func:`interleave3` and
+:func:`deinterleave3` (x y z points to and from rows of 16), and :func:`fma` (one rounding,
+whatever LLVM would contract).
 
 A note for whoever edits this file: numba's on-disk cache of a kernel is keyed to the kernel's
 own source file, not to the helpers it inlines. After changing this module (or ``_quat.py``),
@@ -234,3 +237,148 @@ def prefer_wide_vectors(typingctx):
         return context.get_dummy_value()
 
     return types.void(), codegen
+
+
+def _vector_at(builder, ptr, at):
+    return builder.bitcast(builder.gep(ptr, [at]), _F32XW.as_pointer())
+
+
+@intrinsic
+def transpose16(typingctx, src, start, dst, dst_at):
+    """``dst[dst_at + 16 * j + i] = src[start + 16 * i + j]`` for ``i, j < 16``: the 16 x 16 matrix
+    at ``src[start:]`` (rows of 16) transposed into ``dst[dst_at:]`` (float32 arrays that must not
+    overlap there)."""
+    if not (_is_float32_c(src) and _is_float32_c(dst)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        src_v, start_v, dst_v, at_v = args
+        cols = _transpose(builder, _data(context, builder, signature.args[0], src_v), start_v)
+        dptr = _data(context, builder, signature.args[2], dst_v)
+        for j, col in enumerate(cols):
+            builder.store(col, _vector_at(builder, dptr, builder.add(at_v, ir.Constant(_I64, WIDTH * j))), align=4)
+        return context.get_dummy_value()
+
+    return types.void(src, types.int64, dst, types.int64), codegen
+
+
+# Interleaving three vectors x, y, z of 16 into 48 floats x0 y0 z0 x1 ...: output element f is
+# element f // 3 of vector f % 3; in the 64-element concatenation (x, y | z, z) that is
+# f // 3 + 16 * (f % 3) (z taken from the second half: 32 + f // 3).
+_XYZ = [f // 3 + (0, 16, 32)[f % 3] for f in range(3 * WIDTH)]
+_XYZ_PARTS = [ir.Constant(_MASK, _XYZ[WIDTH * k: WIDTH * (k + 1)]) for k in range(3)]
+_CAT = ir.Constant(ir.VectorType(ir.IntType(32), 2 * WIDTH), list(range(2 * WIDTH)))
+# and the inverse: element h of vector c is element 3 h + c of the 48 floats (three vectors a, b,
+# d: a two-source shuffle of (a, b) for the elements below 32, then one of that with d)
+_FROM_AB = [[3 * h + c if 3 * h + c < 2 * WIDTH else 0 for h in range(WIDTH)] for c in range(3)]
+_FROM_D = [[h if 3 * h + c < 2 * WIDTH else WIDTH + 3 * h + c - 2 * WIDTH for h in range(WIDTH)] for c in range(3)]
+
+
+@intrinsic
+def interleave3(typingctx, src, start, dst, at):
+    """``dst[at + 3 * h + c] = src[start + 16 * c + h]`` for ``h < 16, c < 3``: three rows of 16
+    (x, y, z) stored as 16 points x y z (48 floats, unaligned ordinary stores)."""
+    if not (_is_float32_c(src) and _is_float32_c(dst)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        src_v, start_v, dst_v, at_v = args
+        sptr = _data(context, builder, signature.args[0], src_v)
+        x, y, z = (builder.load(_vector_at(builder, sptr, builder.add(start_v, ir.Constant(_I64, WIDTH * c))),
+                                align=4) for c in range(3))
+        xy = builder.shuffle_vector(x, y, _CAT)
+        zz = builder.shuffle_vector(z, z, _CAT)
+        dptr = _data(context, builder, signature.args[2], dst_v)
+        for k in range(3):
+            part = builder.shuffle_vector(xy, zz, _XYZ_PARTS[k])
+            builder.store(part, _vector_at(builder, dptr, builder.add(at_v, ir.Constant(_I64, WIDTH * k))), align=4)
+        return context.get_dummy_value()
+
+    return types.void(src, types.int64, dst, types.int64), codegen
+
+
+@intrinsic
+def deinterleave3(typingctx, src, at, dst, dst_at):
+    """``dst[dst_at + 16 * c + h] = src.flat[at + 3 * h + c]`` for ``h < 16, c < 3``: 16 points x y z
+    (48 floats of a float32 array of any shape, C order) as three rows of 16."""
+    if not (isinstance(src, types.Array) and src.dtype == types.float32 and src.layout == "C"
+            and _is_float32_c(dst)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        src_v, at_v, dst_v, dst_at_v = args
+        sptr = _data(context, builder, signature.args[0], src_v)
+        a, b, d = (builder.load(_vector_at(builder, sptr, builder.add(at_v, ir.Constant(_I64, WIDTH * k))), align=4)
+                   for k in range(3))
+        dptr = _data(context, builder, signature.args[2], dst_v)
+        for c in range(3):
+            ab = builder.shuffle_vector(a, b, ir.Constant(_MASK, _FROM_AB[c]))
+            row = builder.shuffle_vector(ab, d, ir.Constant(_MASK, _FROM_D[c]))
+            builder.store(row, _vector_at(builder, dptr, builder.add(dst_at_v, ir.Constant(_I64, WIDTH * c))), align=4)
+        return context.get_dummy_value()
+
+    return types.void(src, types.int64, dst, types.int64), codegen
+
+
+@intrinsic
+def blend_rows(typingctx, src, joints, weights, v, k, dst, dst_at):
+    """``dst[dst_at:dst_at + 16] = sum over i < k of weights[v, i] * src[16 * joints[v, i]:][:16]``,
+    in that order, the first a product and each further one a fused multiply-add of 16 floats
+    (as :func:`systems.skinning._skin_vertex` sums them): vertex ``v``'s blended matrix
+    when ``src`` holds one character's matrices as rows of 16. For ``k <= 4`` exactly four
+    influences are read, without a loop: ``joints`` must have at least four columns, those past
+    ``k`` weight 0 and a valid row (as :func:`systems.skinning.compact_influences` pads them)."""
+    if not (_is_float32_c(src) and _is_float32_c(dst) and isinstance(joints, types.Array) and joints.ndim == 2
+            and joints.dtype == types.int32 and joints.layout == "C" and isinstance(weights, types.Array)
+            and weights.ndim == 2 and weights.dtype == types.float32 and weights.layout == "C"):
+        return None
+
+    def codegen(context, builder, signature, args):
+        src_v, j_v, w_v, v_v, k_v, dst_v, at_v = args
+        a = signature.args
+        sptr = _data(context, builder, a[0], src_v)
+        jarr = context.make_array(a[1])(context, builder, j_v)
+        wptr = _data(context, builder, a[2], w_v)
+        width = cgutils.unpack_tuple(builder, jarr.shape, 2)[1]
+        base = builder.mul(v_v, width)
+        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_F32XW, [_F32XW] * 3), "llvm.fma.v16f32")
+        acc = cgutils.alloca_once_value(builder, ir.Constant(_F32XW, [0.0] * WIDTH))
+
+        def step(i, first=False):
+            j = builder.sext(builder.load(builder.gep(jarr.data, [i])), _I64)
+            w = builder.load(builder.gep(wptr, [i]))
+            wv = builder.shuffle_vector(builder.insert_element(ir.Constant(_F32XW, ir.Undefined), w,
+                                                               ir.Constant(ir.IntType(32), 0)),
+                                        ir.Constant(_F32XW, ir.Undefined), ir.Constant(_MASK, [0] * WIDTH))
+            row = builder.load(_vector_at(builder, sptr, builder.mul(j, ir.Constant(_I64, WIDTH))), align=4)
+            builder.store(builder.fmul(wv, row) if first else builder.call(fma, [wv, row, builder.load(acc)]), acc)
+
+        with builder.if_else(builder.icmp_signed("<=", k_v, ir.Constant(_I64, 4)), likely=True) as (few, many):
+            with few:  # four steps, those past k adding 0
+                for t in range(4):
+                    step(builder.add(base, ir.Constant(_I64, t)), t == 0)
+            with many:
+                step(base, True)
+                with cgutils.for_range(builder, builder.sub(k_v, ir.Constant(_I64, 1))) as loop:
+                    step(builder.add(builder.add(base, ir.Constant(_I64, 1)), loop.index))
+        dptr = _data(context, builder, a[5], dst_v)
+        builder.store(builder.load(acc), _vector_at(builder, dptr, at_v), align=4)
+        return context.get_dummy_value()
+
+    return types.void(src, joints, weights, types.int64, types.int64, dst, types.int64), codegen
+
+
+@intrinsic
+def fma(typingctx, a, b, c):
+    """``a * b + c`` rounded once (float32; ``llvm.fma``, vectorised like any arithmetic). The
+    skinning kernels spell their sums with it so that every way of computing a vertex (a block's
+    lane, a single character's) rounds identically, whatever LLVM would contract by itself."""
+    if not all(isinstance(x, types.Float) and x.bitwidth == 32 for x in (a, b, c)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        f = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.FloatType(), [ir.FloatType()] * 3),
+                                           "llvm.fma.f32")
+        return builder.call(f, list(args))
+
+    return types.float32(types.float32, types.float32, types.float32), codegen

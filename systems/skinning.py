@@ -6,7 +6,8 @@ import numpy as np
 from numba import njit, prange
 
 from ._quat import JIT
-from ._simd import WIDTH, address, prefer_wide_vectors, store_fence, transpose_stream
+from ._simd import (WIDTH, address, blend_rows, deinterleave3, fma, interleave3, prefer_wide_vectors, store_fence,
+                    transpose16, transpose_stream)
 from .columns import live
 
 #: Characters skinned together: one SIMD lane each (one AVX-512 / two AVX2 registers of float32).
@@ -21,6 +22,15 @@ NRM = 3 * RUN * LANES  # the staged normals follow the staged positions
 #: CesiumMan) was written at DRAM speed with ordinary stores and skinned in 1.5-2.0 ms, 1.16 ms
 #: with these; 1,000 CesiumMan took 0.8x the time. -1: never.
 STREAM_ABOVE = 4 << 20
+#: A crowd's last, partial block of at most this many characters is skinned character by character
+#: (lane = vertex: about 4x a block lane's cost per character) instead of as a block whose empty
+#: lanes repeat its last character; for a crowd smaller than one block, up to SINGLE_MAX_ALONE.
+#: 0: never. (Measured: 1 to 3 more characters after whole blocks 1.2x faster, 4 0.9x; crowds of
+#: 1 to 6 1.1x to 5x faster, 8 0.9x.)
+SINGLE_MAX = 3
+SINGLE_MAX_ALONE = 6
+#: A block's skinning costs about this many single characters' (for sharing the work out).
+SINGLE_COST = 4
 
 
 def skin_meshes(table, dt: float = 0.0) -> None:
@@ -33,15 +43,24 @@ def skin_meshes(table, dt: float = 0.0) -> None:
 
     Rows whose ``skin_enabled (n,) int8`` is 0 (characters that will not be drawn) are skipped and
     keep their last skinned mesh; with every row enabled (the default) nothing is skipped.
+
+    Characters are skinned LANES at a time; the last few of a crowd (see SINGLE_MAX) one at a
+    time, with the same arithmetic: a character's mesh does not depend on its row or its crowd.
     """
     model, enabled, verts, normals = live(table, "skin_meshes", "model_matrices", "skin_enabled", "vertices",
                                           "normals")
     rt = table.runtime
     n = verts.shape[0]
-    rows = _ALL_ROWS if n == 0 or enabled.all() else np.flatnonzero(enabled).astype(np.int64)
-    _skin(model, rows, rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions, rt.bind_normals,
-          rt.skin_count, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), verts.reshape(-1),
-          normals.reshape(-1), STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE)
+    rows = _ALL_ROWS if enabled.all() else np.flatnonzero(enabled).astype(np.int64)
+    count = n if rows is _ALL_ROWS else rows.shape[0]
+    if count == 0:
+        return
+    tail = count % LANES
+    singles = tail if tail <= (SINGLE_MAX_ALONE if count < LANES else SINGLE_MAX) else 0
+    _skin(model, rows, singles, rt.palette_joints, rt.palette_inverse_bind,
+          rt.bind_positions, rt.bind_normals, rt.skin_count, rt.skin_joints, rt.skin_weights, rt.skin_scratch(),
+          verts.reshape(-1), normals.reshape(-1),
+          STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE)
 
 
 _ALL_ROWS = np.full(1, -1, np.int64)  # rows argument of _skin meaning "every row, in order"
@@ -71,9 +90,13 @@ def compact_influences(joints, weights):
 
 def scratch_shape(palette: int, chunks: int) -> tuple:
     """Per-chunk scratch of :func:`skin_meshes`: a transposed palette block, one blended matrix per
-    lane (vertices of more than four influences), a run of outputs and the last transposed column
-    of each lane's two output streams."""
-    return (chunks, (palette + 1) * 12 * LANES + 2 * NRM + 2 * WIDTH * LANES)
+    lane (vertices of more than four influences), a run of outputs, the last transposed column
+    of each lane's two output streams, and a single character's run: blended matrices, their
+    transpose and its bind positions and normals."""
+    return (chunks, (palette + 1) * 12 * LANES + 2 * NRM + 2 * WIDTH * LANES + SINGLE)
+
+
+SINGLE = 2 * RUN * WIDTH + 6 * RUN  # scratch of a single character's run
 
 
 # The kernel runs over blocks of LANES characters. A block's palette is stored transposed,
@@ -86,7 +109,8 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
 # matrix, streamed to its row by three transposes (lanes past the last character are not stored:
 # storing one line many times made a partial block cost more than a full one). A work unit's streams leave their last few floats in
 # `carry` (see systems._simd.transpose_stream); the unit writes them, and the mesh's last, shorter
-# run, element by element.
+# run, element by element. The last `singles` characters are not in blocks: each is skinned alone,
+# lane = vertex (_skin_single), by the same fused multiply-adds in the same order.
 
 
 @njit(inline="always", **JIT)
@@ -98,27 +122,35 @@ def _mul(r, w, b):
 
 @njit(inline="always", **JIT)
 def _mad(m, r, w, b):
-    return (m[0] + w * r[b], m[1] + w * r[LANES + b], m[2] + w * r[2 * LANES + b], m[3] + w * r[3 * LANES + b],
-            m[4] + w * r[4 * LANES + b], m[5] + w * r[5 * LANES + b], m[6] + w * r[6 * LANES + b],
-            m[7] + w * r[7 * LANES + b], m[8] + w * r[8 * LANES + b], m[9] + w * r[9 * LANES + b],
-            m[10] + w * r[10 * LANES + b], m[11] + w * r[11 * LANES + b])
+    return (fma(w, r[b], m[0]), fma(w, r[LANES + b], m[1]), fma(w, r[2 * LANES + b], m[2]),
+            fma(w, r[3 * LANES + b], m[3]), fma(w, r[4 * LANES + b], m[4]), fma(w, r[5 * LANES + b], m[5]),
+            fma(w, r[6 * LANES + b], m[6]), fma(w, r[7 * LANES + b], m[7]), fma(w, r[8 * LANES + b], m[8]),
+            fma(w, r[9 * LANES + b], m[9]), fma(w, r[10 * LANES + b], m[10]), fma(w, r[11 * LANES + b], m[11]))
 
 
 @njit(inline="always", **JIT)
 def _emit(m, px, py, pz, qx, qy, qz, out, o):
     """Position and unit normal through the blended matrix ``m`` into ``out[o + c * LANES]`` and
-    ``out[NRM + o + c * LANES]``."""
-    out[o] = m[0] * px + m[1] * py + m[2] * pz + m[3]
-    out[o + LANES] = m[4] * px + m[5] * py + m[6] * pz + m[7]
-    out[o + 2 * LANES] = m[8] * px + m[9] * py + m[10] * pz + m[11]
-    nx = m[0] * qx + m[1] * qy + m[2] * qz
-    ny = m[4] * qx + m[5] * qy + m[6] * qz
-    nz = m[8] * qx + m[9] * qy + m[10] * qz
-    length2 = nx * nx + ny * ny + nz * nz
+    ``out[NRM + o + c * LANES]``. Every sum is spelt with fused multiply-adds (as in the blended
+    matrices and the palettes): a block's lanes and a single character's vertices round alike."""
+    out[o] = fma(m[2], pz, fma(m[1], py, fma(m[0], px, m[3])))
+    out[o + LANES] = fma(m[6], pz, fma(m[5], py, fma(m[4], px, m[7])))
+    out[o + 2 * LANES] = fma(m[10], pz, fma(m[9], py, fma(m[8], px, m[11])))
+    nx = fma(m[2], qz, fma(m[1], qy, m[0] * qx))
+    ny = fma(m[6], qz, fma(m[5], qy, m[4] * qx))
+    nz = fma(m[10], qz, fma(m[9], qy, m[8] * qx))
+    length2 = fma(nz, nz, fma(ny, ny, nx * nx))
     inv = np.float32(1.0) / np.sqrt(length2) if length2 > np.float32(0.0) else np.float32(0.0)
     out[NRM + o] = nx * inv
     out[NRM + o + LANES] = ny * inv
     out[NRM + o + 2 * LANES] = nz * inv
+
+
+@njit(inline="always", **JIT)
+def _product(a, q, r, c):
+    """Element ``(r, c)`` of the affine product ``a @ q`` (3x4 parts of 4x4 matrices)."""
+    x = fma(a[r, 2], q[2, c], fma(a[r, 1], q[1, c], a[r, 0] * q[0, c]))
+    return x + a[r, 3] if c == 3 else x
 
 
 @njit(inline="always", **JIT)
@@ -135,11 +167,8 @@ def _build_palette(model, rows, i0, nb, palette_joints, inverse_bind, pal):
             q = inverse_bind[p]
             row = pal[p]
             for r in range(3):
-                a0, a1, a2, a3 = a[r, 0], a[r, 1], a[r, 2], a[r, 3]
-                row[(4 * r) * LANES + b] = a0 * q[0, 0] + a1 * q[1, 0] + a2 * q[2, 0]
-                row[(4 * r + 1) * LANES + b] = a0 * q[0, 1] + a1 * q[1, 1] + a2 * q[2, 1]
-                row[(4 * r + 2) * LANES + b] = a0 * q[0, 2] + a1 * q[1, 2] + a2 * q[2, 2]
-                row[(4 * r + 3) * LANES + b] = a0 * q[0, 3] + a1 * q[1, 3] + a2 * q[2, 3] + a3
+                for c in range(4):
+                    row[(4 * r + c) * LANES + b] = _product(a, q, r, c)
 
 
 @njit(inline="always", **JIT)
@@ -177,25 +206,93 @@ def _skin_vertex(pal, count, joints, weights, v, px, py, pz, qx, qy, qz, acc, ou
         for kk in range(1, k):
             r, w = pal[joints[v, kk]], weights[v, kk]
             for e in range(12 * LANES):
-                acc[e] += w * r[e]
+                acc[e] = fma(w, r[e], acc[e])
         for b in range(LANES):
             _emit(_mul(acc, np.float32(1.0), b), px, py, pz, qx, qy, qz, out, o + b)
 
 
+@njit(inline="always", **JIT)
+def _build_single_palette(model, i, palette_joints, inverse_bind, pal):
+    """Character ``i``'s skinning matrices, ``pal[16 * p + e]`` (element e of its 3x4 matrix p, then
+    four zeros): one vector per matrix, as :func:`_build_palette` computes them."""
+    for p in range(palette_joints.shape[0]):
+        a = model[i, palette_joints[p]]
+        q = inverse_bind[p]
+        o = 16 * p
+        for r in range(3):
+            for c in range(4):
+                pal[o + 4 * r + c] = _product(a, q, r, c)
+        for e in range(12, 16):
+            pal[o + e] = np.float32(0.0)
+
+
+@njit(**JIT)  # a call per run: inlined, it made the block loop around it a few percent slower
+def _skin_single(pal, count, joints, weights, positions, normals, run, nv, work, out, out_pos, out_nrm, at):
+    """Run ``run`` (RUN vertices) of one character whose row starts at ``out_pos[at]``, lane = vertex:
+    each vertex's blended matrix is one vector (:func:`_build_single_palette`), RUN of them are
+    transposed so that the positions and normals are computed RUN vertices at a time by the same
+    expressions as a block's (:func:`_emit`), then interleaved into the row. Bit for bit a
+    block's result."""
+    prefer_wide_vectors()  # as the blocks' loops: the same reciprocal square root as theirs
+    v0 = run * RUN
+    nr = min(RUN, nv - v0)
+    acc, blended, bind = 0, RUN * WIDTH, 2 * RUN * WIDTH  # offsets in work
+    for h in range(nr):  # vertex h's blended matrix: work[16 h:][:16]
+        blend_rows(pal, joints, weights, v0 + h, count[v0 + h], work, h * WIDTH)
+    transpose16(work, acc, work, blended)  # blended[16 e + h]: element e of vertex h's matrix
+    if nr == RUN:
+        deinterleave3(positions, 3 * v0, work, bind)
+        deinterleave3(normals, 3 * v0, work, bind + 3 * RUN)
+    else:
+        for h in range(nr):
+            for c in range(3):
+                work[bind + c * RUN + h] = positions[v0 + h, c]
+                work[bind + (3 + c) * RUN + h] = normals[v0 + h, c]
+    b, m = bind, blended
+    for h in range(RUN):  # vertices past nr: whatever is in the scratch, never stored
+        _emit((work[m + h], work[m + RUN + h], work[m + 2 * RUN + h], work[m + 3 * RUN + h], work[m + 4 * RUN + h],
+               work[m + 5 * RUN + h], work[m + 6 * RUN + h], work[m + 7 * RUN + h], work[m + 8 * RUN + h],
+               work[m + 9 * RUN + h], work[m + 10 * RUN + h], work[m + 11 * RUN + h]),
+              work[b + h], work[b + RUN + h], work[b + 2 * RUN + h], work[b + 3 * RUN + h], work[b + 4 * RUN + h],
+              work[b + 5 * RUN + h], out, h)
+    if nr == RUN:
+        interleave3(out, 0, out_pos, at + 3 * v0)
+        interleave3(out, NRM, out_nrm, at + 3 * v0)
+    else:
+        for h in range(nr):
+            for c in range(3):
+                out_pos[at + 3 * (v0 + h) + c] = out[c * LANES + h]
+                out_nrm[at + 3 * (v0 + h) + c] = out[NRM + c * LANES + h]
+
+
+@njit(inline="always", **JIT)
+def _first_unit(at, block_units):
+    """The first unit whose cost starts at or after ``at`` (block units cost SINGLE_COST each, the
+    single characters' units after them 1)."""
+    if at <= SINGLE_COST * block_units:
+        return (at + SINGLE_COST - 1) // SINGLE_COST
+    return block_units + at - SINGLE_COST * block_units
+
+
 @njit(parallel=True, **JIT)
-def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, joints, weights, scratch,
+def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals, count, joints, weights, scratch,
           out_pos, out_nrm, stream):
-    n = model.shape[0] if rows[0] < 0 else rows.shape[0]
+    # the last `singles` characters are skinned one by one (_skin_single), the others in blocks
+    n = (model.shape[0] if rows[0] < 0 else rows.shape[0]) - singles
     nv = positions.shape[0]  # out_pos, out_nrm: (model.shape[0] * 3 * nv,) float32, row after row
     npal = palette_joints.shape[0]
     blocks = (n + LANES - 1) // LANES
+    items = blocks + singles
     chunks = scratch.shape[0]
     runs = (nv + RUN - 1) // RUN
     full = nv // RUN  # runs of RUN vertices; a last, shorter one is written element by element
-    # A work unit is a block of characters and a range of its runs; a small crowd's blocks are
-    # split into parts (of at least 4 runs) so that every chunk gets about four units.
-    parts = max(1, min((4 * chunks + blocks - 1) // max(blocks, 1), runs // 4))
-    units = blocks * parts
+    # A work unit is a block of characters (or a single one) and a range of its runs; a small
+    # crowd's items are split into parts (of at least 4 runs) so that every chunk gets about four.
+    # Chunks take consecutive units of about equal cost, a single character's costing 1 / SINGLE_COST
+    # of a block's (consecutive: a chunk builds few palettes).
+    parts = max(1, min((4 * chunks + items - 1) // max(items, 1), runs // 4))
+    units = items * parts
+    cost = SINGLE_COST * blocks * parts + singles * parts  # in single-character units
     pos_at, nrm_at = address(out_pos) >> 2, address(out_nrm) >> 2  # in floats (4-byte aligned arrays)
     for c in prange(chunks):
         prefer_wide_vectors()  # the 16-lane loops in one AVX-512 register, not two halves
@@ -203,11 +300,24 @@ def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, 
         pal = work[: npal * 12 * LANES].reshape((npal, 12 * LANES))
         acc = work[npal * 12 * LANES: (npal + 1) * 12 * LANES]
         out = work[(npal + 1) * 12 * LANES: (npal + 1) * 12 * LANES + 2 * NRM]
-        carry = work[(npal + 1) * 12 * LANES + 2 * NRM:]  # positions, then normals: WIDTH per lane
+        at = (npal + 1) * 12 * LANES + 2 * NRM
+        carry = work[at: at + 2 * WIDTH * LANES]  # positions, then normals: WIDTH per lane
+        single = work[at + 2 * WIDTH * LANES:]
         row_at = np.empty(LANES, np.int64)  # where each lane's row starts in out_pos / out_nrm
         built = -1
-        for u in range(c * units // chunks, (c + 1) * units // chunks):
+        for u in range(_first_unit(c * cost // chunks, blocks * parts), _first_unit((c + 1) * cost // chunks,
+                                                                                 blocks * parts)):
             blk, part = u // parts, u % parts
+            r0, r1 = part * runs // parts, (part + 1) * runs // parts
+            if blk >= blocks:  # a single character
+                i = _row(rows, n + blk - blocks)
+                if blk != built:
+                    _build_single_palette(model, i, palette_joints, inverse_bind, work)
+                    built = blk
+                for run in range(r0, r1):
+                    _skin_single(work, count, joints, weights, positions, normals, run, nv, single, out, out_pos,
+                                 out_nrm, i * 3 * nv)
+                continue
             i0 = blk * LANES
             nb = min(LANES, n - i0)
             if blk != built:
@@ -215,7 +325,6 @@ def _skin(model, rows, palette_joints, inverse_bind, positions, normals, count, 
                 for b in range(LANES):
                     row_at[b] = _row(rows, i0 + min(b, nb - 1)) * 3 * nv
                 built = blk
-            r0, r1 = part * runs // parts, (part + 1) * runs // parts
             for run in range(r0, r1):
                 v0 = run * RUN
                 nr = min(RUN, nv - v0)

@@ -50,8 +50,12 @@ def test_all_rows_disabled_writes_nothing():
     np.testing.assert_array_equal(world.vertices(model), before)
 
 
-@pytest.mark.parametrize("n", [1, LANES - 1, LANES, LANES + 1, 3 * LANES + 5])
-def test_result_does_not_depend_on_the_row(n):
+@pytest.mark.parametrize("n", [1, 3, LANES - 1, LANES, LANES + 1, LANES + 3, 3 * LANES + 5])
+def test_result_does_not_depend_on_the_row(monkeypatch, n):
+    """Bit for bit the same as the character alone, whether that is skinned in a block or singly
+    (as a crowd's last few characters are)."""
+    import systems.skinning as sk
+
     model = random_model(4, joints=8, vertices=37, influences=4)
     _, table = _crowd(model, n, seed=n)
     c = table.columns
@@ -60,9 +64,16 @@ def test_result_does_not_depend_on_the_row(n):
         alone.spawn(model, 1)
         t1 = alone.table(model)
         t1.columns["model_matrices"][0] = c["model_matrices"][i]
-        skin_meshes(t1)
-        np.testing.assert_array_equal(t1.columns["vertices"][0], c["vertices"][i])
-        np.testing.assert_array_equal(t1.columns["normals"][0], c["normals"][i])
+        ways = {}
+        for way in ("single", "block"):
+            with monkeypatch.context() as m:
+                if way == "block":  # one character alone is skinned singly unless told otherwise
+                    m.setattr(sk, "SINGLE_MAX_ALONE", 0)
+                skin_meshes(t1)
+            ways[way] = t1.columns["vertices"][0].copy(), t1.columns["normals"][0].copy()
+        for way in ways.values():
+            np.testing.assert_array_equal(way[0], c["vertices"][i])
+            np.testing.assert_array_equal(way[1], c["normals"][i])
 
 
 def test_compact_influences_moves_nonzero_weights_first():
@@ -98,6 +109,53 @@ def test_every_influence_count_and_zero_weight_vertices(influences):
         np.testing.assert_allclose(c["vertices"][i], pos, atol=1e-4, rtol=1e-5)
         np.testing.assert_allclose(c["normals"][i], nrm, atol=1e-4)
     np.testing.assert_array_equal(c["vertices"][:n, 3], 0.0)
+
+
+def test_single_character_intrinsics_do_as_documented():
+    from numba import njit
+
+    from systems._simd import WIDTH, blend_rows, deinterleave3, interleave3, transpose16
+
+    @njit
+    def run(src, start, dst, at, kind):
+        if kind == 0:
+            transpose16(src, start, dst, at)
+        elif kind == 1:
+            interleave3(src, start, dst, at)
+        else:
+            deinterleave3(src, start, dst, at)
+
+    rng = np.random.default_rng(3)
+    src = rng.normal(size=300).astype(np.float32)
+    for kind, start, at in ((0, 7, 3), (1, 5, 2), (2, 9, 4)):
+        dst = np.full(300, np.nan, np.float32)
+        run(src, start, dst, at, kind)
+        if kind == 0:
+            want = src[start:start + 256].reshape(16, 16).T.reshape(-1)
+        elif kind == 1:
+            want = src[start:start + 48].reshape(3, 16).T.reshape(-1)
+        else:
+            want = src[start:start + 48].reshape(16, 3).T.reshape(-1)
+        np.testing.assert_array_equal(dst[at:at + want.size], want)
+        assert np.isnan(dst[:at]).all() and np.isnan(dst[at + want.size:]).all()
+
+    @njit
+    def blend(pal, joints, weights, v, k, dst, at):
+        blend_rows(pal, joints, weights, v, k, dst, at)
+
+    pal = rng.normal(size=(9, WIDTH)).astype(np.float32)
+    joints = rng.integers(0, 9, size=(3, 7)).astype(np.int32)
+    weights = rng.uniform(0.1, 1, size=(3, 7)).astype(np.float32)
+    for k in range(8):
+        w = weights.copy()
+        w[:, k:] = 0.0  # past k: weight 0, as compact_influences pads (four are read for k <= 4)
+        dst = np.full(40, np.nan, np.float32)
+        blend(pal.reshape(-1), joints, w, 2, k, dst, 5)
+        want = np.zeros(WIDTH, np.float32)
+        for i in range(k):  # one rounding per step (a fused multiply-add)
+            want = (np.float64(w[2, i]) * pal[joints[2, i]] + want).astype(np.float32)
+        np.testing.assert_array_equal(dst[5:21], want)
+        assert np.isnan(dst[:5]).all() and np.isnan(dst[21:]).all()
 
 
 @pytest.mark.parametrize("lanes", [16, 11])
@@ -143,8 +201,13 @@ def test_transpose_stream_writes_each_row_as_documented(nontemporal, lanes):
 
 
 @pytest.mark.parametrize("vertices", [1, 15, 16, 17, 48, 53, 203])
-@pytest.mark.parametrize("n", [1, LANES - 1, LANES + 1, 2 * LANES])
-def test_every_row_matches_numpy_at_block_and_run_edges(n, vertices):
+@pytest.mark.parametrize("n", [1, 3, LANES - 1, LANES + 1, LANES + 3, 2 * LANES, 2 * LANES + 9])
+def test_every_row_matches_numpy_at_block_and_run_edges(monkeypatch, n, vertices):
+    """Blocks, and the last few characters skinned singly (for 2 * LANES + 9: all nine)."""
+    import systems.skinning as sk
+
+    if n == 2 * LANES + 9:
+        monkeypatch.setattr(sk, "SINGLE_MAX", 9)
     rng = np.random.default_rng(7 * n + vertices)
     model = random_model(n + vertices, joints=7, vertices=vertices, influences=3)
     _, table = _crowd(model, n, seed=n)
@@ -167,12 +230,13 @@ def test_every_row_matches_numpy_at_block_and_run_edges(n, vertices):
         np.testing.assert_allclose(c["normals"][i], nrm, atol=1e-4)
 
 
+@pytest.mark.parametrize("tail", [5, 2])  # the last few in a block / singly
 @pytest.mark.parametrize("vertices", [16, 53, 203])
-def test_streaming_stores_give_the_same_result(monkeypatch, vertices):
+def test_streaming_stores_give_the_same_result(monkeypatch, vertices, tail):
     import systems.skinning as sk
 
     model = random_model(3, joints=9, vertices=vertices, influences=4)
-    world, table = _crowd(model, 2 * LANES + 5)
+    world, table = _crowd(model, 2 * LANES + tail)
     world.step(0.1)
     results = []
     for above in (-1, 0):  # never / always non-temporal
@@ -202,7 +266,7 @@ def skin_fixture():
     mm = np.tile(np.eye(4, dtype=np.float32), (n, j, 1, 1))
     mm[:, :, :3, :] += rng.normal(scale=0.2, size=(n, j, 3, 4)).astype(np.float32)
     out = np.zeros((2, n * 3 * rt.num_vertices), np.float32)
-    _skin(mm, _ALL_ROWS, rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions, rt.bind_normals,
+    _skin(mm, _ALL_ROWS, 5, rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions, rt.bind_normals,
           rt.skin_count, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), out[0], out[1], True)
     return out
 
