@@ -51,22 +51,39 @@ def _checks(layers: int, joints: int, palette: int, vertices: int) -> dict:
 
 
 def live(table, stage: str, *names):
-    """The live rows ``[:table.count]`` of the named columns, after checking what a kernel assumes.
+    """The live rows ``[:table.count]`` of the named columns (a tuple of views), after checking
+    what a kernel assumes.
 
     Raises ValueError naming the stage and column when a column is missing, has the wrong dtype,
-    fewer rows than ``table.count``, or is not C-contiguous.
+    fewer rows than ``table.count``, or is not C-contiguous. The views are kept on the table and
+    given again while its count and those column arrays stay the same (the checks and slicing
+    cost a small crowd's stage a few microseconds per frame); a column replaced in
+    ``table.columns`` is checked afresh.
     """
-    rt = table.runtime
-    specs = _checks(table.columns["layer_clip"].shape[1], rt.num_joints, rt.num_palette, rt.num_vertices)
     n = table.count
-    out = []
+    columns = table.columns
+    cache = getattr(table, "_live_views", None)
+    key = (stage, names)
+    hit = cache.get(key) if cache is not None else None
+    if hit is not None and hit[0] == n and all(columns.get(name) is arr for name, arr in zip(names, hit[1])):
+        return hit[2]
+    rt = table.runtime
+    specs = _checks(columns["layer_clip"].shape[1], rt.num_joints, rt.num_palette, rt.num_vertices)
+    arrays = []
     for name in names:
-        arr = table.columns.get(name)
+        arr = columns.get(name)
         shape, dtype = specs[name]
         if arr is None:
             raise ValueError(f"{stage}: the table has no column {name!r}")
         if arr.dtype != dtype or arr.shape[1:] != shape or arr.shape[0] < n or not arr.flags.c_contiguous:
             raise ValueError(f"{stage}: column {name!r} must be a C-contiguous {np.dtype(dtype).name} array of "
                              f"shape (>= {n},) + {shape}, got {arr.dtype} {arr.shape}")
-        out.append(arr[:n])
-    return out
+        arrays.append(arr)
+    views = tuple(arr[:n] for arr in arrays)
+    if cache is None:
+        try:
+            table._live_views = cache = {}
+        except AttributeError:  # a table object that takes no attributes: nothing kept
+            return views
+    cache[key] = (n, tuple(arrays), views)
+    return views

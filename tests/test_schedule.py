@@ -41,3 +41,21 @@ def test_stages_reject_a_broken_column(name, stage):
             table.columns[column] = saved
     assert rejected >= 4  # every stage reads and writes at least four columns
     stage(table, 0.0)
+
+
+def test_live_views_are_kept_until_the_count_or_a_column_changes():
+    from systems.columns import live
+
+    model = random_model(2)
+    world = World()
+    world.spawn(model, 3, clip="c0")
+    table = world.table(model)
+    first = live(table, "test", "layer_time", "vertices")
+    assert live(table, "test", "layer_time", "vertices") is first  # checked once
+    assert first[0].shape[0] == 3 and np.shares_memory(first[0], table.columns["layer_time"])
+    world.spawn(model, 2, clip="c0")
+    again = live(table, "test", "layer_time", "vertices")
+    assert again is not first and again[1].shape[0] == 5
+    table.columns["vertices"] = table.columns["vertices"].astype(np.float64)
+    with pytest.raises(ValueError, match="test: column 'vertices'"):
+        live(table, "test", "layer_time", "vertices")
