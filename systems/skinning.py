@@ -17,11 +17,13 @@ LANES = WIDTH
 RUN = 16
 NRM = 3 * RUN * LANES  # the staged normals follow the staged positions
 #: Output bytes (positions + normals of one model's crowd) above which the skinned vertices bypass
-#: the caches: non-temporal stores, on CPUs with AVX-512 (elsewhere this has no effect). About one
-#: core's L2 here: in the benchmark, with other crowds' frames in between, an 8 MB output (100
-#: CesiumMan) was written at DRAM speed with ordinary stores and skinned in 1.5-2.0 ms, 1.16 ms
-#: with these; 1,000 CesiumMan took 0.8x the time. -1: never.
-STREAM_ABOVE = 4 << 20
+#: the caches: non-temporal stores, on CPUs with AVX-512 (elsewhere this has no effect). About half
+#: a core's L2 here (2 MB). In the benchmark, with other crowds' frames in between, an 8 MB output
+#: (100 CesiumMan) was skinned in 1.5-2.0 ms with ordinary stores, 1.16 ms with these (1,000: 0.8x
+#: the time), and a mixed crowd of 100 (three models, 1.4-3.1 MB each) in 1.10 ms with a 4 MB
+#: threshold, 0.83 ms with this one. One world's frames alone, outputs of 1.2-4.5 MB: 0.73x to
+#: 1.23x, no consistent difference. -1: never.
+STREAM_ABOVE = 1 << 20
 #: A crowd's last, partial block of at most this many characters is skinned character by character
 #: (lane = vertex: about 4x a block lane's cost per character) instead of as a block whose empty
 #: lanes repeat its last character; for a crowd smaller than one block, up to SINGLE_MAX_ALONE.
