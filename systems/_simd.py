@@ -49,12 +49,16 @@ def _data(context, builder, ty, value):
     return context.make_array(ty)(context, builder, value).data
 
 
+def _vector_at(builder, ptr, at):
+    """A pointer to the 16 floats at ``ptr + at``."""
+    return builder.bitcast(builder.gep(ptr, [at]), _F32XW.as_pointer())
+
+
 def _transpose(builder, sptr, start):
     """The 16 columns of the 16 x 16 matrix at ``sptr + start`` (rows of 16), as vectors."""
     rows = []
     for i in range(WIDTH):
-        p = builder.gep(sptr, [builder.add(start, ir.Constant(_I64, WIDTH * i))])
-        rows.append(builder.load(builder.bitcast(p, _F32XW.as_pointer()), align=4))
+        rows.append(builder.load(_vector_at(builder, sptr, builder.add(start, ir.Constant(_I64, WIDTH * i))), align=4))
     half = WIDTH // 2
     for _ in range(_ROUNDS):
         rows = [builder.shuffle_vector(rows[i], rows[i + half], mask) for i in range(half) for mask in (_LOW, _HIGH)]
@@ -150,8 +154,7 @@ def transpose_stream(typingctx, src, start, dst, offsets, lanes, at, first, carr
         cptr = _data(context, builder, a[7], carry_v)
         kept = []
         for b in range(WIDTH):
-            c = builder.gep(cptr, [builder.add(carry_at_v, ir.Constant(_I64, WIDTH * b))])
-            kept.append(builder.bitcast(c, _F32XW.as_pointer()))
+            kept.append(_vector_at(builder, cptr, builder.add(carry_at_v, ir.Constant(_I64, WIDTH * b))))
 
         def plain():  # the column as it is: unaligned ordinary stores
             for b in range(WIDTH):
@@ -237,10 +240,6 @@ def prefer_wide_vectors(typingctx):
         return context.get_dummy_value()
 
     return types.void(), codegen
-
-
-def _vector_at(builder, ptr, at):
-    return builder.bitcast(builder.gep(ptr, [at]), _F32XW.as_pointer())
 
 
 @intrinsic

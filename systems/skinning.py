@@ -90,6 +90,9 @@ def compact_influences(joints, weights):
     return count, cj, cw
 
 
+SINGLE = 2 * RUN * WIDTH + 6 * RUN  # scratch of a single character's run
+
+
 def scratch_shape(palette: int, chunks: int) -> tuple:
     """Per-chunk scratch of :func:`skin_meshes`: a transposed palette block, one blended matrix per
     lane (vertices of more than four influences), a run of outputs, the last transposed column
@@ -97,8 +100,6 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
     transpose and its bind positions and normals."""
     return (chunks, (palette + 1) * 12 * LANES + 2 * NRM + 2 * WIDTH * LANES + SINGLE)
 
-
-SINGLE = 2 * RUN * WIDTH + 6 * RUN  # scratch of a single character's run
 
 
 # The kernel runs over blocks of LANES characters. A block's palette is stored transposed,
