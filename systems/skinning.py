@@ -22,7 +22,9 @@ NRM = 3 * RUN * LANES  # the staged normals follow the staged positions
 #: (100 CesiumMan) was skinned in 1.5-2.0 ms with ordinary stores, 1.16 ms with these (1,000: 0.8x
 #: the time), and a mixed crowd of 100 (three models, 1.4-3.1 MB each) in 1.10 ms with a 4 MB
 #: threshold, 0.83 ms with this one. One world's frames alone, outputs of 1.2-4.5 MB: 0.73x to
-#: 1.23x, no consistent difference. -1: never.
+#: 1.23x, no consistent difference; the stage alone, called again and again on 32 characters
+#: (2.5-3 MB, cached): 1.07-1.25x slower with streams. A trade-off; the benchmark's interleaved
+#: frames decide it. -1: never.
 STREAM_ABOVE = 1 << 20
 #: A crowd's last, partial block of at most this many characters is skinned character by character
 #: (lane = vertex: about 4x a block lane's cost per character) instead of as a block whose empty
