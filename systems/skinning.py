@@ -103,7 +103,6 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
     return (chunks, (palette + 1) * 12 * LANES + 2 * NRM + 2 * WIDTH * LANES + SINGLE)
 
 
-
 # The kernel runs over blocks of LANES characters. A block's palette is stored transposed,
 # pal[p, e * LANES + b] (element e of character b's 3x4 matrix p), so the loops over b read
 # contiguous memory and compile to SIMD code; every index is a constant offset from a row view
@@ -112,10 +111,11 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
 # Outputs are staged out[(3 * r + c) * LANES + b] for vertex r of the run and coordinate c (the
 # normals NRM further on): for character b the run's 48 floats are a column of that 48 x LANES
 # matrix, streamed to its row by three transposes (lanes past the last character are not stored:
-# storing one line many times made a partial block cost more than a full one). A work unit's streams leave their last few floats in
-# `carry` (see systems._simd.transpose_stream); the unit writes them, and the mesh's last, shorter
-# run, element by element. The last `singles` characters are not in blocks: each is skinned alone,
-# lane = vertex (_skin_single), by the same fused multiply-adds in the same order.
+# storing one line many times made a partial block cost more than a full one). A work unit's
+# streams leave their last few floats in `carry` (see systems._simd.transpose_stream); the unit
+# writes them, and the mesh's last, shorter run, element by element. The last `singles`
+# characters are not in blocks: each is skinned alone, lane = vertex (_skin_single), by the same
+# fused multiply-adds in the same order.
 
 
 @njit(inline="always", **JIT)
@@ -296,8 +296,8 @@ def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals
     # Chunks take consecutive units of about equal cost, a single character's costing 1 / SINGLE_COST
     # of a block's (consecutive: a chunk builds few palettes).
     parts = max(1, min((4 * chunks + items - 1) // max(items, 1), runs // 4))
-    units = items * parts
-    cost = SINGLE_COST * blocks * parts + singles * parts  # in single-character units
+    block_units = blocks * parts
+    cost = SINGLE_COST * block_units + singles * parts  # in single-character units
     pos_at, nrm_at = address(out_pos) >> 2, address(out_nrm) >> 2  # in floats (4-byte aligned arrays)
     for c in prange(chunks):
         prefer_wide_vectors()  # the 16-lane loops in one AVX-512 register, not two halves
@@ -305,13 +305,13 @@ def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals
         pal = work[: npal * 12 * LANES].reshape((npal, 12 * LANES))
         acc = work[npal * 12 * LANES: (npal + 1) * 12 * LANES]
         out = work[(npal + 1) * 12 * LANES: (npal + 1) * 12 * LANES + 2 * NRM]
-        at = (npal + 1) * 12 * LANES + 2 * NRM
-        carry = work[at: at + 2 * WIDTH * LANES]  # positions, then normals: WIDTH per lane
-        single = work[at + 2 * WIDTH * LANES:]
+        carry_at = (npal + 1) * 12 * LANES + 2 * NRM
+        carry = work[carry_at: carry_at + 2 * WIDTH * LANES]  # positions, then normals: WIDTH per lane
+        single = work[carry_at + 2 * WIDTH * LANES:]
         row_at = np.empty(LANES, np.int64)  # where each lane's row starts in out_pos / out_nrm
         built = -1
-        for u in range(_first_unit(c * cost // chunks, blocks * parts), _first_unit((c + 1) * cost // chunks,
-                                                                                 blocks * parts)):
+        for u in range(_first_unit(c * cost // chunks, block_units), _first_unit((c + 1) * cost // chunks,
+                                                                              block_units)):
             blk, part = u // parts, u % parts
             r0, r1 = part * runs // parts, (part + 1) * runs // parts
             if blk >= blocks:  # a single character
