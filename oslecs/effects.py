@@ -93,8 +93,8 @@ _ARITY = {"pre": 8, "post": 6}
 _SIGNATURE = {"pre": "fn(time, phase, params, k, joint_data, translation, rotation, scale)",
               "post": "fn(time, phase, params, k, joint_data, world)"}
 
-#: Options of the functions of the built-in kinds (no cache: they are compiled inside the
-#: generic stage kernels, which numba cannot cache when a function is an argument).
+#: Options of the functions of the built-in kinds (no cache: each is compiled into its kind's own
+#: stage kernels, systems.effects._kernels, which numba cannot cache).
 EFFECT_JIT = dict(nogil=True, fastmath=True)
 
 

@@ -7,8 +7,8 @@ from numba import njit, prange
 from .columns import live
 from .local_to_model import local_matrix, store_product
 
-# No cache=True here: the kernels are specialised on the effect function passed to them, and
-# numba cannot key an on-disk cache on a function argument (it would rewrite the index every run).
+# No cache=True here: each kernel is compiled with one effect function in it (see _kernels), and
+# numba's on-disk cache cannot key a kernel on the function it closes over.
 _KERNEL_JIT = dict(nogil=True, fastmath=True)
 
 _PRE_COLUMNS = ("layer_clip", "layer_sample_time", "local_translation", "local_rotation", "local_scale")
@@ -27,8 +27,8 @@ def apply_pre_effects(table, dt: float = 0.0) -> None:
     durations = table.runtime.durations
     for g in table.effects:
         if g.kind.stage == "pre" and len(g.rows):
-            _apply_pre(g.kind.function, g.rows, g.joints, g.joint_data, g.params, float(table.time), clip,
-                       sample_time, durations, lt, lr, ls)
+            pre = _kernels(g.kind.function)[0]
+            pre(g.rows, g.joints, g.joint_data, g.params, float(table.time), clip, sample_time, durations, lt, lr, ls)
 
 
 def apply_post_effects(table, dt: float = 0.0) -> None:
@@ -43,8 +43,9 @@ def apply_post_effects(table, dt: float = 0.0) -> None:
     rt = table.runtime
     for g in table.effects:
         if g.kind.stage == "post" and len(g.rows):
-            _apply_post(g.kind.function, g.rows, g.joints, g.joint_data, g.params, float(table.time), clip,
-                        sample_time, rt.durations, rt.parents, g.descendant_start, g.descendants, lt, lr, ls, model)
+            post = _kernels(g.kind.function)[1]
+            post(g.rows, g.joints, g.joint_data, g.params, float(table.time), clip, sample_time, rt.durations,
+                 rt.parents, g.descendant_start, g.descendants, lt, lr, ls, model)
 
 
 @njit(inline="always", **_KERNEL_JIT)
@@ -58,25 +59,38 @@ def _phase(clip, sample_time, durations, i):
     return sample_time[i, 0] / d
 
 
-@njit(parallel=True, **_KERNEL_JIT)
-def _apply_pre(fn, rows, joints, joint_data, params, time, clip, sample_time, durations, lt, lr, ls):
-    for r in prange(rows.shape[0]):
-        i = rows[r]
-        phase = _phase(clip, sample_time, durations, i)
-        for k in range(joints.shape[0]):
-            j = joints[k]
-            fn(time, phase, params[r], k, joint_data[k], lt[i, j], lr[i, j], ls[i, j])
+def _kernels(fn):
+    """``(pre, post)`` stage kernels with the effect function ``fn`` compiled in, made once per
+    function (each compiled on first use).
+
+    ``fn`` is a constant of each kernel rather than an argument: numba types a function argument
+    on every call (16 us per group and frame, measured, more than the work of a small crowd)."""
+    kernels = _BY_FUNCTION.get(fn)
+    if kernels is None:
+        @njit(parallel=True, **_KERNEL_JIT)
+        def apply_pre(rows, joints, joint_data, params, time, clip, sample_time, durations, lt, lr, ls):
+            for r in prange(rows.shape[0]):
+                i = rows[r]
+                phase = _phase(clip, sample_time, durations, i)
+                for k in range(joints.shape[0]):
+                    j = joints[k]
+                    fn(time, phase, params[r], k, joint_data[k], lt[i, j], lr[i, j], ls[i, j])
+
+        @njit(parallel=True, **_KERNEL_JIT)
+        def apply_post(rows, joints, joint_data, params, time, clip, sample_time, durations, parents, desc_start,
+                       desc, lt, lr, ls, model):
+            for r in prange(rows.shape[0]):
+                i = rows[r]
+                phase = _phase(clip, sample_time, durations, i)
+                out = model[i]
+                for k in range(joints.shape[0]):
+                    fn(time, phase, params[r], k, joint_data[k], out[joints[k]])
+                    for e in range(desc_start[k], desc_start[k + 1]):
+                        d = desc[e]
+                        store_product(out[parents[d]], local_matrix(lt[i, d], lr[i, d], ls[i, d]), out[d])
+
+        kernels = _BY_FUNCTION[fn] = (apply_pre, apply_post)
+    return kernels
 
 
-@njit(parallel=True, **_KERNEL_JIT)
-def _apply_post(fn, rows, joints, joint_data, params, time, clip, sample_time, durations, parents, desc_start,
-                desc, lt, lr, ls, model):
-    for r in prange(rows.shape[0]):
-        i = rows[r]
-        phase = _phase(clip, sample_time, durations, i)
-        out = model[i]
-        for k in range(joints.shape[0]):
-            fn(time, phase, params[r], k, joint_data[k], out[joints[k]])
-            for e in range(desc_start[k], desc_start[k + 1]):
-                d = desc[e]
-                store_product(out[parents[d]], local_matrix(lt[i, d], lr[i, d], ls[i, d]), out[d])
+_BY_FUNCTION = {}  # effect function -> (pre, post) kernels; the kinds of a process are few
