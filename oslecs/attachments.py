@@ -217,6 +217,7 @@ class AttachmentControl:
             affected.add(id(table.model))
             if table.count:
                 self._place_props(table)
+                table.due = None  # between frames: every row, the held ones with their held local pose
                 for _, stage in REPOSE:
                     stage(table, 0.0)
 

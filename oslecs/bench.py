@@ -5,7 +5,10 @@ synthetic ozz-animation-shaped crowd, Fox two clips, a mixed crowd). For each wo
 size's worlds are built first and their frames interleaved, one frame of each in turn, so that
 all sizes are measured on the same (noisy) machine: the current stages, the previous skinning
 stage (:mod:`oslecs.bench_reference`, up to ``--before-max`` characters), for a mixed workload
-the same counts one model per world, and write-only fills of each size's skinned output, with
+the same counts one model per world, the same crowd at reduced update rates (a quarter of the
+characters posed every frame, a quarter every 2nd, half every 4th: half the posing work; standing,
+and walking so that every held character is moved every frame; up to ``--reduced-max``
+characters, :mod:`systems.update_rate`), and write-only fills of each size's skinned output, with
 ordinary and with non-temporal stores (the bandwidth the skinning stage is compared with). A
 STREAM-style copy/fill runs at the start and the end; the naive numpy pipeline runs up to
 ``--naive-max`` characters. Writes JSON, Markdown tables and a scaling plot (matplotlib,
@@ -58,6 +61,8 @@ def add_arguments(p) -> None:
                    help="run the previous skinning kernel up to this crowd size (default: %(default)s)")
     p.add_argument("--naive-max", type=int, default=100, metavar="N",
                    help="run the naive numpy pipeline up to this crowd size (default: %(default)s)")
+    p.add_argument("--reduced-max", type=int, default=10000, metavar="N",
+                   help="also run the crowd at reduced update rates up to this crowd size (default: %(default)s)")
     p.add_argument("--quick", action="store_true",
                    help="a smoke run: sizes 1 10, 2 frames, the ozz workload (or --model), small bandwidth test")
     p.add_argument("--out", default=None,
@@ -133,14 +138,35 @@ def stream(megabytes: float = 256, repeats: int = 10) -> dict:
 # -- the pipeline -------------------------------------------------------------------------------
 
 def _frame(world, tables, dt, stages, samples):
+    """One frame of ``stages``; a stage whose name starts with "_" runs untimed (the harness's own work)."""
     world.time += dt
     for table in tables:
         table.time = world.time
         if table.count:
             for name, stage in stages:
+                if name[0] == "_":
+                    stage(table, dt)
+                    continue
                 t0 = time.perf_counter()
                 stage(table, dt)
                 samples[name] += time.perf_counter() - t0
+
+
+#: Update rates of the reduced-rate builds, by quarter of each table's rows: half the posing work.
+REDUCED_RATES = (1, 2, 4, 4)
+
+
+def _reduce_rates(world, tables) -> None:
+    for t in tables:
+        n = t.count
+        if n:
+            quarter = np.arange(n) * len(REDUCED_RATES) // n
+            world.set_update_rate(t.entity[:n], np.asarray(REDUCED_RATES)[quarter])
+
+
+def _walk(table, dt):
+    """Move every character (the harness's walking crowd): 1 m/s along x."""
+    table.columns["placement"][: table.count, 0, 3] += np.float32(dt)
 
 
 def _memory(tables) -> dict:
@@ -173,10 +199,10 @@ def _measure(builds, frames, warmup, dt, settle=1) -> list:
     own data in the caches and the threads awake, as in a loop of frames of one crowd (the steady
     state the figures describe), while the turns of all builds alternate in time."""
     totals = {label: [] for label, *_ in builds}
-    per_stage = {label: {name: [] for name, _ in stages} for label, _, _, stages in builds}
+    per_stage = {label: {name: [] for name, _ in stages if name[0] != "_"} for label, _, _, stages in builds}
     for f in range(warmup + frames):
         for label, world, tables, stages in builds:
-            samples = {name: 0.0 for name, _ in stages}
+            samples = {name: 0.0 for name, _ in stages if name[0] != "_"}
             for _ in range(settle):
                 _frame(world, tables, dt, stages, dict(samples))
             _frame(world, tables, dt, stages, samples)
@@ -191,7 +217,7 @@ def _measure(builds, frames, warmup, dt, settle=1) -> list:
 
 
 def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, before_max=1000,
-                   naive_max=100, naive_frames=2) -> dict:
+                   naive_max=100, naive_frames=2, reduced_max=10000) -> dict:
     """Per-size medians of ``workload`` (see the module docstring); a JSON-ready dict."""
     from systems.schedule import FRAME
 
@@ -213,6 +239,11 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
             old = [(name, stage) if name != "skin_meshes" else
                    (name, lambda table, dt=0.0, bufs=bufs: skin_before(table, bufs[id(table)])) for name, stage in FRAME]
             builds.append((f"{n}:before", w2, t2, old))
+        if 1 <= n <= reduced_max:
+            for label, stages in (("reduced", FRAME), ("reduced_walking", (("_walk", _walk),) + FRAME)):
+                w4, t4 = build_world(workload, n, seed)
+                _reduce_rates(w4, t4)
+                builds.append((f"{n}:{label}", w4, t4, stages))
         if len(workload.groups) > 1:  # the same counts of each model, one model per world
             for g, count in zip(workload.groups, split(n, workload.groups)):
                 w3, t3 = build_world(Workload(g.model.name, "", [g]), count, seed)
@@ -255,6 +286,14 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
             row["speedup"] = b["total_ms"] / after["total_ms"] if after["total_ms"] > 0 else None
             row["skin_speedup"] = (b["stages_ms"]["skin_meshes"] / after["stages_ms"]["skin_meshes"]
                                    if skin_s > 0 else None)
+        if "reduced" in timed:
+            row["reduced_rate"] = {"rates": {"every": list(REDUCED_RATES), "of each table's rows": "quarters"},
+                                   "posing_work_fraction": float(np.mean([1 / k for k in REDUCED_RATES]))}
+            for label in ("reduced", "reduced_walking"):
+                r = timed[label]
+                row["reduced_rate"][label] = {"stages_ms": r["stages_ms"], "total_ms": r["total_ms"],
+                                              "over_full_rate": r["total_ms"] / after["total_ms"]
+                                              if after["total_ms"] > 0 else None}
         alone = {k.split(":", 1)[1]: v for k, v in timed.items() if k.startswith("alone:")}
         if alone:
             # the same statistic on both sides: the median over frames of the alone worlds' sum
@@ -312,12 +351,13 @@ def _naive(workload, n, seed, dt, frames) -> dict:
 
 
 def bench(workloads, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, before_max=1000, naive_max=100,
-          naive_frames=2, stream_mb=256) -> dict:
+          naive_frames=2, stream_mb=256, reduced_max=10000) -> dict:
     """The whole report: machine, bandwidth (start and end), every workload at every size."""
     report = {"benchmark": "pipeline", "frames": frames, "warmup": warmup, "dt": dt,
               "load_average_start": _load(), "bandwidth_start": stream(stream_mb)}
     report["workloads"] = [bench_workload(w, sizes, frames=frames, warmup=warmup, dt=dt, seed=seed,
-                                          before_max=before_max, naive_max=naive_max, naive_frames=naive_frames)
+                                          before_max=before_max, naive_max=naive_max, naive_frames=naive_frames,
+                                          reduced_max=reduced_max)
                            for w in workloads]
     report["bandwidth_end"] = stream(stream_mb)
     report["load_average_end"] = _load()
@@ -398,7 +438,8 @@ def format_table(report: dict) -> str:
         stage_names = list(w["results"][0]["stages_ms"]) if w["results"] else []
         short = [s.replace("apply_", "").replace("_effects", "").replace("_clips", "").replace("_layers", "")
                  .replace("advance_", "").replace("_meshes", "") for s in stage_names]
-        head = ["N"] + short + ["total ms", "us/char", "Mvert/s", "before ms", "speedup", "naive x"]
+        head = ["N"] + short + ["total ms", "us/char", "Mvert/s", "before ms", "speedup", "naive x", "reduced ms (x)",
+                                "walking ms (x)"]
         rows = [head]
         for r in w["results"]:
             b = r.get("before")
@@ -407,7 +448,8 @@ def format_table(report: dict) -> str:
                         + [f"{r['total_ms']:.3f}", f"{r['per_character_us']:.2f}",
                            f"{vps / 1e6:.0f}" if vps else "-", f"{b['total_ms']:.3f}" if b else "-",
                            f"{r['speedup']:.2f}" if b and r.get("speedup") else "-",
-                           f"{r['naive']['ratio']:.0f}" if r.get("naive") and r["naive"]["ratio"] else "-"])
+                           f"{r['naive']['ratio']:.0f}" if r.get("naive") and r["naive"]["ratio"] else "-"]
+                        + [_reduced_cell(r, label) for label in ("reduced", "reduced_walking")])
         widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
         lines.append(f"{w['name']}: {w['description']}; median ms per frame over {report['frames']} frames")
         for k, row in enumerate(rows):
@@ -426,6 +468,14 @@ def format_table(report: dict) -> str:
         lines.append(f"{'met    ' if t['met'] else 'NOT met' if t['met'] is False else 'n/a    '}  {t['target']}: "
                      f"{'-' if v is None else f'{v:.3g}'}")
     return "\n".join(lines)
+
+
+def _reduced_cell(row, label) -> str:
+    r = row.get("reduced_rate", {}).get(label)
+    if not r:
+        return "-"
+    x = r["over_full_rate"]
+    return f"{r['total_ms']:.3f} ({'-' if x is None else f'{x:.2f}'})"
 
 
 def plot(report: dict, path) -> None:
@@ -647,7 +697,7 @@ def run_from_args(args) -> int:
     chosen = workloads(names, model=model, clips=args.clips, seed=args.seed)
     report = bench(chosen, sizes, frames=frames, warmup=warmup, seed=args.seed, before_max=args.before_max,
                    naive_max=min(args.naive_max, 1) if quick else args.naive_max, naive_frames=1 if quick else 2,
-                   stream_mb=16 if quick else 256)
+                   stream_mb=16 if quick else 256, reduced_max=args.reduced_max)
     report["command"] = " ".join(["oslecs", *sys.argv[1:]]) if sys.argv and "bench" in sys.argv else None
     print(format_table(report))
     out = Path(args.out or "benchmarks/results/pipeline.json")

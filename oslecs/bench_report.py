@@ -9,9 +9,9 @@ from __future__ import annotations
 import json
 import sys
 
-_STAGES = (("advance_clocks", "clocks"), ("sample_clips", "sample"), ("blend_layers", "blend"),
-           ("apply_pre_effects", "pre"), ("local_to_model", "FK"), ("apply_post_effects", "post"),
-           ("skin_meshes", "skin"))
+_STAGES = (("schedule_updates", "sched"), ("advance_clocks", "clocks"), ("sample_clips", "sample"),
+           ("blend_layers", "blend"), ("apply_pre_effects", "pre"), ("local_to_model", "FK"),
+           ("apply_post_effects", "post"), ("move_held_poses", "held"), ("skin_meshes", "skin"))
 
 
 def _f(v, digits=3):
@@ -58,6 +58,26 @@ def _mixed(report) -> list:
             + _table(["N", "one world ms", "one model per world, sum ms", "each ms", "ratio"], rows) + [""])
 
 
+def _reduced(report) -> list:
+    rows = []
+    for w in report["workloads"]:
+        for r in w["results"]:
+            red = r.get("reduced_rate")
+            if red:
+                cells = [w["name"], r["n"], _f(r["total_ms"], 2)]
+                for label in ("reduced", "reduced_walking"):
+                    x = red[label]
+                    cells += [_f(x["total_ms"], 2), _f(x["over_full_rate"], 2)]
+                cells.append(_f(red["reduced_walking"]["stages_ms"].get("move_held_poses"), 3))
+                rows.append(cells)
+    if not rows:
+        return []
+    return (["### reduced update rates (a quarter of each crowd posed every frame, a quarter every 2nd, half "
+             "every 4th: half the posing work)", ""]
+            + _table(["workload", "N", "full rate ms", "reduced ms", "x full", "reduced, walking ms", "x full",
+                      "moving held poses ms"], rows) + [""])
+
+
 def _memory(report) -> list:
     rows = []
     for w in report["workloads"]:
@@ -99,7 +119,7 @@ def markdown(report: dict) -> str:
     lines = [head, ""]
     for w in report["workloads"]:
         lines += _workload(w)
-    lines += _mixed(report) + _memory(report) + _bandwidth(report) + _targets(report)
+    lines += _mixed(report) + _reduced(report) + _memory(report) + _bandwidth(report) + _targets(report)
     return "\n".join(lines)
 
 

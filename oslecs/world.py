@@ -43,6 +43,9 @@ class Table:
         self.entity = np.zeros(0, np.int64)
         self.effects = []  # effect groups (oslecs.effects.EffectGroup), applied in this order
         self.time = 0.0  # world time in seconds, as of the last step
+        self.reduced_rate = False  # some row may have update_every > 1 (systems.update_rate)
+        self.frame = 0  # frames scheduled so far (systems.update_rate)
+        self.due = None  # this frame's due rows, (count, rows), written by schedule_updates
         self._reserve(_MIN_CAPACITY)
 
     def _specs(self, layers: int) -> dict:
@@ -197,6 +200,7 @@ class World(LayerControl, AttachmentControl):
         c["placement"][start:stop] = places
         table.entity[start:stop] = ids
         table.count = stop
+        table.due = None
         self._grow_entities(self._next_id)
         self._entity_table[ids] = self._table_list.index(table)
         self._entity_row[ids] = np.arange(start, stop)
@@ -224,6 +228,7 @@ class World(LayerControl, AttachmentControl):
             table.entity[holes] = table.entity[movers]
             self._entity_row[table.entity[holes]] = holes
             table.count = new_count
+            table.due = None
         self._entity_table[ids] = -1
         for slot in np.unique(slots):
             for group in self._table_list[slot].effects:
@@ -319,6 +324,58 @@ class World(LayerControl, AttachmentControl):
             table = self._table_list[int(slot)]
             table.columns["skin_enabled"][self._entity_row[ids[sel]]] = flags[sel]
 
+    def set_update_rate(self, ids, every) -> None:
+        """Animate characters only every ``every``-th frame (update-rate optimisation, e.g. for far
+        or off-screen characters); ``every`` is an integer >= 1 or one per id (1: every frame).
+
+        A character at rate k is posed in one frame of k (the characters of one rate take turns, by
+        entity id, so each frame poses about 1/k of them) and holds its pose in between: local
+        pose, joint matrices and mesh. Its clocks, fades and effect time advance every frame, so
+        each pose it does make is exactly the one it would have at full rate; a held character whose
+        placement changes is carried along rigidly (it moves every frame, only its pose is held).
+        Changes to its layers or effects show at its next update. Setting the same rates again
+        (every frame, say) does not change the schedule. With every character at 1 (the default)
+        results are exactly those of a world that never used this. See :mod:`systems.update_rate`.
+        """
+        ids = self._check_ids(ids)
+        raw = np.asarray(every)
+        if raw.dtype == bool or raw.dtype.kind not in "iuf" or not np.all(np.isfinite(raw)):
+            raise ApiError(f"every: expected whole numbers of frames >= 1, got {every!r}")
+        if raw.ndim > 1 or (raw.ndim == 1 and raw.shape != ids.shape):
+            raise ApiError(f"every: expected one number or one per id ({len(ids)}), got shape {raw.shape}")
+        values = np.broadcast_to(raw, ids.shape)
+        if np.any(values != np.round(values)) or np.any(values < 1) or np.any(values > 1 << 20):
+            raise ApiError(f"every: expected whole numbers of frames from 1 to {1 << 20}, got {every!r}")
+        values = values.astype(np.int32)
+        for slot in np.unique(self._entity_table[ids]):
+            sel = self._entity_table[ids] == slot
+            table = self._table_list[int(slot)]
+            table.columns["update_every"][self._entity_row[ids[sel]]] = values[sel]
+            table.reduced_rate = bool(np.any(table.columns["update_every"][: table.count] > 1))
+
+    def set_update_rate_by_distance(self, eye, distances, every, model: Model | None = None) -> None:
+        """Rates by distance from ``eye`` (a point, world units) to each character's placement origin:
+        ``every[k]`` closer than ``distances[k]`` (ascending), ``every[-1]`` beyond the last; for every
+        character, or ``model``'s only. Cheap enough to call every frame with a moving camera.
+
+        >>> world.set_update_rate_by_distance(camera_eye, distances=[15, 40], every=[1, 2, 4])  # doctest: +SKIP
+        """
+        eye = np.asarray(eye, dtype=np.float64)
+        d = np.asarray(distances, dtype=np.float64)
+        rates = np.asarray(every)
+        if eye.shape != (3,) or not np.all(np.isfinite(eye)):
+            raise ApiError(f"eye: expected a finite point (x, y, z), got {eye.tolist()}")
+        if d.ndim != 1 or not np.all(np.isfinite(d)) or np.any(np.diff(d) <= 0):
+            raise ApiError(f"distances: expected finite distances in ascending order, got {np.ravel(d).tolist()}")
+        if rates.ndim != 1 or len(rates) != len(d) + 1:
+            raise ApiError(f"every: expected {len(d) + 1} rates (one more than distances), got {np.ravel(rates).tolist()}")
+        tables = self._table_list if model is None else [self.table(model)]
+        for table in tables:
+            n = table.count
+            if n:
+                far = np.linalg.norm(table.columns["placement"][:n, :3, 3] - eye, axis=1)
+                self.set_update_rate(table.entity[:n], rates[np.searchsorted(d, far, side="right")])
+
     # -- reads -------------------------------------------------------------------------------
     def _column(self, model, name):
         t = self.table(model)
@@ -333,6 +390,10 @@ class World(LayerControl, AttachmentControl):
     def placements(self, model: Model) -> np.ndarray:
         """``(N, 4, 4) float32`` model-to-world transform of each of ``model``'s characters."""
         return self._column(model, "placement")
+
+    def update_rates(self, model: Model) -> np.ndarray:
+        """``(N,) int32``: each of ``model``'s characters is posed every that many frames (:meth:`set_update_rate`)."""
+        return self._column(model, "update_every")
 
     def vertices(self, model: Model) -> np.ndarray:
         """``(N, V, 3) float32`` posed vertices, every primitive concatenated (mesh order)."""

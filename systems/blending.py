@@ -8,6 +8,7 @@ from numba import njit, prange
 
 from ._quat import JIT, slerp_into
 from .columns import live
+from .update_rate import due_rows, row_count, row_of
 
 #: Blend modes of a layer (values of the ``layer_blend`` column).
 BLEND, OVERRIDE, ADDITIVE = 0, 1, 2
@@ -43,16 +44,17 @@ def blend_layers(table, dt: float = 0.0) -> None:
                 "layer_reference", "layer_translation", "layer_rotation", "layer_scale", "local_translation",
                 "local_rotation", "local_scale")
     rt = table.runtime
-    _blend(*cols[:8], rt.masks, rt.reference_translation, rt.reference_rotation, rt.reference_scale,
+    _blend(due_rows(table), *cols[:8], rt.masks, rt.reference_translation, rt.reference_rotation, rt.reference_scale,
            rt.rest_translation, rt.rest_rotation, rt.rest_scale, REST_THRESHOLD, *cols[8:])
 
 
 @njit(parallel=True, **JIT)
-def _blend(clip, weight, mode, mask, reference, lt, lr, ls, masks, ref_t, ref_r, ref_s,
+def _blend(rows, clip, weight, mode, mask, reference, lt, lr, ls, masks, ref_t, ref_r, ref_s,
            rest_t, rest_r, rest_s, threshold, out_t, out_r, out_s):
     n, layers = clip.shape
     joints = rest_t.shape[0]
-    for i in prange(n):
+    for row in prange(row_count(rows, n)):
+        i = row_of(rows, row)
         for j in range(joints):
             # pass 1: normalised weighted blend of the "blend" layers
             total = 0.0

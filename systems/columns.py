@@ -34,6 +34,10 @@ def column_specs(layers: int, joints: int, palette: int, vertices: int) -> dict:
         "local_rotation": ((j, 4), np.float32, 0.0),
         "local_scale": ((j, 3), np.float32, 1.0),
         "placement": ((4, 4), np.float32, None),
+        # update rate (systems.update_rate): pose every k-th frame; the placement the pose was made with
+        "update_every": ((), np.int32, 1),
+        "update_due": ((), np.int8, 1),
+        "placement_posed": ((4, 4), np.float32, None),
         "model_matrices": ((j, 4, 4), np.float32, 0.0),
         # skinned mesh (the skinning matrices live only in the skinning kernel's scratch)
         "skin_enabled": ((), np.int8, 1),  # 0: not drawn, keep the last skinned mesh (skinning skipped)

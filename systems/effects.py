@@ -6,6 +6,7 @@ from numba import njit, prange
 
 from .columns import live
 from .local_to_model import local_matrix, store_product
+from .update_rate import ALL_ROWS, due_rows
 
 # No cache=True here: each kernel is compiled with one effect function in it (see _kernels), and
 # numba's on-disk cache cannot key a kernel on the function it closes over.
@@ -27,8 +28,10 @@ def apply_pre_effects(table, dt: float = 0.0) -> None:
     durations = table.runtime.durations
     for g in table.effects:
         if g.kind.stage == "pre" and len(g.rows):
-            pre = _kernels(g.kind.function)[0]
-            pre(g.rows, g.joints, g.joint_data, g.params, float(table.time), clip, sample_time, durations, lt, lr, ls)
+            rows, params = _due_members(table, g)
+            if len(rows):
+                pre = _kernels(g.kind.function)[0]
+                pre(rows, g.joints, g.joint_data, params, float(table.time), clip, sample_time, durations, lt, lr, ls)
 
 
 def apply_post_effects(table, dt: float = 0.0) -> None:
@@ -43,9 +46,19 @@ def apply_post_effects(table, dt: float = 0.0) -> None:
     rt = table.runtime
     for g in table.effects:
         if g.kind.stage == "post" and len(g.rows):
-            post = _kernels(g.kind.function)[1]
-            post(g.rows, g.joints, g.joint_data, g.params, float(table.time), clip, sample_time, rt.durations,
-                 rt.parents, g.descendant_start, g.descendants, lt, lr, ls, model)
+            rows, params = _due_members(table, g)
+            if len(rows):
+                post = _kernels(g.kind.function)[1]
+                post(rows, g.joints, g.joint_data, params, float(table.time), clip, sample_time, rt.durations,
+                     rt.parents, g.descendant_start, g.descendants, lt, lr, ls, model)
+
+
+def _due_members(table, group):
+    """``(rows, params)`` of the group's characters due this frame (:mod:`systems.update_rate`)."""
+    if due_rows(table) is ALL_ROWS:
+        return group.rows, group.params
+    keep = table.columns["update_due"][group.rows] != 0
+    return group.rows[keep], group.params[keep]
 
 
 @njit(inline="always", **_KERNEL_JIT)

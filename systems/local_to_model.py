@@ -6,6 +6,7 @@ from numba import njit, prange
 
 from ._quat import JIT
 from .columns import live
+from .update_rate import due_rows, row_count, row_of
 
 
 def local_to_model(table, dt: float = 0.0) -> None:
@@ -13,10 +14,12 @@ def local_to_model(table, dt: float = 0.0) -> None:
 
     ``M[j] = M[parent[j]] @ T(t_j) @ R(q_j) @ S(s_j)``; roots use the character's placement as
     parent. Joints are in depth-first order (``parent[j] < j``), so one forward loop suffices.
+    The rows due this frame only; each one's placement is kept in ``placement_posed`` (the one
+    its matrices were made with, see :mod:`systems.update_rate`).
     """
-    t, q, s, placement, out = live(table, "local_to_model", "local_translation", "local_rotation", "local_scale",
-                                   "placement", "model_matrices")
-    _fk(table.runtime.parents, t, q, s, placement, 0, out)
+    t, q, s, placement, posed, out = live(table, "local_to_model", "local_translation", "local_rotation",
+                                          "local_scale", "placement", "placement_posed", "model_matrices")
+    _fk(due_rows(table), table.runtime.parents, t, q, s, placement, 0, posed, out)
 
 
 @njit(inline="always", **JIT)
@@ -48,10 +51,14 @@ def store_product(parent, m, out):
 
 
 @njit(parallel=True, **JIT)
-def _fk(parents, lt, lr, ls, placement, first, out):
+def _fk(rows, parents, lt, lr, ls, placement, first, posed, out):
     n = lt.shape[0]
     joints = parents.shape[0]
-    for i in prange(n):
+    for row in prange(row_count(rows, n)):
+        i = row_of(rows, row)
+        for r in range(4):
+            for c in range(4):
+                posed[i, r, c] = placement[i, r, c]
         for j in range(first, joints):
             m = local_matrix(lt[i, j], lr[i, j], ls[i, j])
             p = parents[j]

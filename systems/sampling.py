@@ -9,6 +9,7 @@ from numba import njit, prange
 
 from ._quat import JIT, slerp_into
 from .columns import live
+from .update_rate import ALL_ROWS, due_rows, row_count, row_of
 
 _STEP, _LINEAR, _CUBIC = 0, 1, 2
 
@@ -21,11 +22,12 @@ def sample_clips(table, dt: float = 0.0) -> None:
     value); channels the clip does not animate get the skeleton's rest value. LINEAR rotations
     use slerp along the shorter arc, CUBICSPLINE uses glTF's Hermite form (rotations
     renormalised), STEP holds the earlier key. Layers without a clip are left untouched.
+    Only the rows due this frame (:func:`systems.update_rate.due_rows`) are sampled.
     """
     clip, time, out_t, out_r, out_s = live(table, "sample_clips", "layer_clip", "layer_sample_time",
                                            "layer_translation", "layer_rotation", "layer_scale")
     rt = table.runtime
-    _sample(clip, time, rt.track_key_start, rt.track_key_count, rt.track_value_start, rt.track_interp, rt.times,
+    _sample(due_rows(table), clip, time, rt.track_key_start, rt.track_key_count, rt.track_value_start, rt.track_interp, rt.times,
             rt.values, rt.rest_translation, rt.rest_rotation, rt.rest_scale, out_t, out_r, out_s)
 
 
@@ -34,7 +36,7 @@ def sample_pose(runtime, clip: int, time: float):
     j = runtime.num_joints
     out = (np.zeros((1, 1, j, 3), np.float32), np.zeros((1, 1, j, 4), np.float32), np.zeros((1, 1, j, 3), np.float32))
     rt = runtime
-    _sample(np.array([[clip]], np.int32), np.array([[time]], np.float64), rt.track_key_start, rt.track_key_count,
+    _sample(ALL_ROWS, np.array([[clip]], np.int32), np.array([[time]], np.float64), rt.track_key_start, rt.track_key_count,
             rt.track_value_start, rt.track_interp, rt.times, rt.values, rt.rest_translation, rt.rest_rotation,
             rt.rest_scale, *out)
     return out[0][0, 0], out[1][0, 0], out[2][0, 0]
@@ -103,11 +105,12 @@ def _sample_vector(out, width, times, values, k0, k, s, v0, interp, is_rotation)
 
 
 @njit(parallel=True, **JIT)
-def _sample(clip, sample_time, key_start, key_count, value_start, interp, times, values,
+def _sample(rows, clip, sample_time, key_start, key_count, value_start, interp, times, values,
             rest_t, rest_r, rest_s, out_t, out_r, out_s):
     n, layers = clip.shape
     joints = rest_t.shape[0]
-    for i in prange(n):
+    for row in prange(row_count(rows, n)):
+        i = row_of(rows, row)
         for layer in range(layers):
             c = clip[i, layer]
             if c < 0:

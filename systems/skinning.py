@@ -9,6 +9,7 @@ from ._quat import JIT
 from ._simd import (WIDTH, address, blend_rows, deinterleave3, fma, interleave3, prefer_wide_vectors, store_fence,
                     transpose16, transpose_stream)
 from .columns import live
+from .update_rate import ALL_ROWS, due_rows, row_of
 
 #: Characters skinned together: one SIMD lane each (one AVX-512 / two AVX2 registers of float32).
 LANES = WIDTH
@@ -46,7 +47,8 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     rotations and uniform scale; a zero normal stays zero). Influences of weight 0 are skipped.
 
     Rows whose ``skin_enabled (n,) int8`` is 0 (characters that will not be drawn) are skipped and
-    keep their last skinned mesh; with every row enabled (the default) nothing is skipped.
+    keep their last skinned mesh; with every row enabled (the default) nothing is skipped. Only
+    the rows due this frame are skinned (:mod:`systems.update_rate`).
 
     Characters are skinned LANES at a time; the last few of a crowd (see SINGLE_MAX) one at a
     time, with the same arithmetic: a character's mesh does not depend on its row or its crowd.
@@ -55,8 +57,12 @@ def skin_meshes(table, dt: float = 0.0) -> None:
                                           "normals")
     rt = table.runtime
     n = verts.shape[0]
-    rows = _ALL_ROWS if enabled.all() else np.flatnonzero(enabled).astype(np.int64)
-    count = n if rows is _ALL_ROWS else rows.shape[0]
+    due = due_rows(table)
+    if due is ALL_ROWS:
+        rows = ALL_ROWS if enabled.all() else np.flatnonzero(enabled).astype(np.int64)
+    else:
+        rows = due[enabled[due] != 0]
+    count = n if rows is ALL_ROWS else rows.shape[0]
     if count == 0:
         return
     tail = count % LANES
@@ -65,9 +71,6 @@ def skin_meshes(table, dt: float = 0.0) -> None:
           rt.bind_positions, rt.bind_normals, rt.skin_count, rt.skin_joints, rt.skin_weights, rt.skin_scratch(),
           verts.reshape(-1), normals.reshape(-1),
           STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE)
-
-
-_ALL_ROWS = np.full(1, -1, np.int64)  # rows argument of _skin meaning "every row, in order"
 
 
 
@@ -159,14 +162,9 @@ def _product(a, q, r, c):
 
 
 @njit(inline="always", **JIT)
-def _row(rows, k):
-    return k if rows[0] < 0 else rows[k]
-
-
-@njit(inline="always", **JIT)
 def _build_palette(model, rows, i0, nb, palette_joints, inverse_bind, pal):
     for b in range(LANES):
-        i = _row(rows, i0 + min(b, nb - 1))
+        i = row_of(rows, i0 + min(b, nb - 1))
         for p in range(palette_joints.shape[0]):
             a = model[i, palette_joints[p]]
             q = inverse_bind[p]
@@ -315,7 +313,7 @@ def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals
             blk, part = u // parts, u % parts
             r0, r1 = part * runs // parts, (part + 1) * runs // parts
             if blk >= blocks:  # a single character
-                i = _row(rows, n + blk - blocks)
+                i = row_of(rows, n + blk - blocks)
                 if blk != built:
                     _build_single_palette(model, i, palette_joints, inverse_bind, work)
                     built = blk
@@ -328,7 +326,7 @@ def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals
             if blk != built:
                 _build_palette(model, rows, i0, nb, palette_joints, inverse_bind, pal)
                 for b in range(LANES):
-                    row_at[b] = _row(rows, i0 + min(b, nb - 1)) * 3 * nv
+                    row_at[b] = row_of(rows, i0 + min(b, nb - 1)) * 3 * nv
                 built = blk
             for run in range(r0, r1):
                 v0 = run * RUN

@@ -12,8 +12,8 @@ from oslecs.cli import main
 from tests.shared import asset
 from tests.synth import random_model
 
-STAGES = {"advance_clocks", "sample_clips", "blend_layers", "apply_pre_effects", "local_to_model",
-          "apply_post_effects", "skin_meshes"}
+STAGES = {"schedule_updates", "advance_clocks", "sample_clips", "blend_layers", "apply_pre_effects",
+          "local_to_model", "apply_post_effects", "move_held_poses", "skin_meshes"}
 
 
 def test_bench_pipeline_report_shape():
@@ -30,6 +30,25 @@ def test_bench_pipeline_report_shape():
     assert {"numba_fill_GBps", "numba_fill_nontemporal_GBps", "numba_copy_GBps",
             "numpy_copy_GBps"} <= set(report["bandwidth_start"])
     assert "skin" in format_table(report)
+    red = w["results"][2]["reduced_rate"]  # 5 characters at rates 1, 1, 2, 4, 4
+    assert red["posing_work_fraction"] == 0.5 and "reduced_rate" not in w["results"][0]
+    for label in ("reduced", "reduced_walking"):
+        assert set(red[label]["stages_ms"]) == STAGES and red[label]["over_full_rate"] > 0
+    assert "walking ms (x)" in format_table(report)
+
+
+def test_reduced_rate_builds_pose_the_expected_share():
+    from oslecs.bench import _reduce_rates
+
+    world, tables = build_world(Workload("ozz", "", [Group(ozz_like_model(0, joints=19, vertices=30), ("walk",))]), 400)
+    _reduce_rates(world, tables)
+    rates = world.update_rates(tables[0].model)
+    assert np.array_equal(np.bincount(rates), [0, 100, 100, 0, 200])
+    posed = 0
+    for _ in range(8):
+        world.step(1 / 30)
+        posed += int(tables[0].columns["update_due"][:400].sum())
+    assert posed == 8 * 200  # half the posing work
 
 
 def test_ozz_like_model_shape():

@@ -9,8 +9,9 @@ from tests.synth import random_model
 
 
 def test_frame_order():
-    assert [name for name, _ in FRAME] == ["advance_clocks", "sample_clips", "blend_layers", "apply_pre_effects",
-                                           "local_to_model", "apply_post_effects", "skin_meshes"]
+    assert [name for name, _ in FRAME] == ["schedule_updates", "advance_clocks", "sample_clips", "blend_layers",
+                                           "apply_pre_effects", "local_to_model", "apply_post_effects",
+                                           "move_held_poses", "skin_meshes"]
 
 
 @pytest.mark.parametrize("name, stage", FRAME)
@@ -26,8 +27,11 @@ def test_every_stage_runs_on_zero_instances(name, stage):
 def test_stages_reject_a_broken_column(name, stage):
     model = random_model(1)
     world = World()
-    world.spawn(model, 3, clip="c0")
+    ids = world.spawn(model, 3, clip="c0")
+    world.set_update_rate(ids, [1, 2, 2])  # a held row, so that the update-rate stages run too
     table = world.table(model)
+    FRAME[0][1](table, 0.0)  # schedule_updates: row 1 held this frame
+    table.columns["placement"][1, 0, 3] = 1.0  # and moved: move_held_poses has work
     rejected = 0
     for column in list(table.columns):
         saved = table.columns[column]
@@ -39,7 +43,7 @@ def test_stages_reject_a_broken_column(name, stage):
             rejected += 1
         finally:
             table.columns[column] = saved
-    assert rejected >= 4  # every stage reads and writes at least four columns
+    assert rejected >= (2 if name == "schedule_updates" else 4)  # the columns each stage reads and writes
     stage(table, 0.0)
 
 

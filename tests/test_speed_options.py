@@ -257,7 +257,8 @@ def test_streaming_stores_give_the_same_result(monkeypatch, vertices, tail):
 def skin_fixture():
     """The skinning kernel on fixed random input: 21 characters, 53 vertices, 4 influences."""
     from oslecs.runtime import ModelRuntime
-    from systems.skinning import _ALL_ROWS, _skin
+    from systems.skinning import _skin
+    from systems.update_rate import ALL_ROWS
 
     model = random_model(5, joints=9, vertices=53, influences=4)
     rt = ModelRuntime(model)
@@ -266,7 +267,7 @@ def skin_fixture():
     mm = np.tile(np.eye(4, dtype=np.float32), (n, j, 1, 1))
     mm[:, :, :3, :] += rng.normal(scale=0.2, size=(n, j, 3, 4)).astype(np.float32)
     out = np.zeros((2, n * 3 * rt.num_vertices), np.float32)
-    _skin(mm, _ALL_ROWS, 5, rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions, rt.bind_normals,
+    _skin(mm, ALL_ROWS, 5, rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions, rt.bind_normals,
           rt.skin_count, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), out[0], out[1], True)
     return out
 

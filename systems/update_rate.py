@@ -1,0 +1,193 @@
+"""Update-rate optimisation: characters animated every k-th frame only, held poses moved with their placement.
+
+A row's ``update_every`` (1 by default) is the number of frames between two updates of its pose;
+a row is due in frame ``f`` of its table when ``(f + entity) % update_every == 0``, so the rows of
+one rate are spread evenly over the frames (and a rate set again, every frame, keeps the phase).
+Stage 0 (:func:`schedule_updates`) marks the due rows of the frame; the sampling, blending,
+effect, forward-kinematics and skinning stages then run on the due rows only (:func:`due_rows`).
+Clocks and fades advance for every row in every frame, so a due row is posed exactly as if it
+had been updated in every frame. A held row keeps its local pose, joint matrices and skinned
+mesh; when its placement has changed since they were made, :func:`move_held_poses` carries them
+along rigidly (``D = placement @ inverse(placement at the last update)``), so a held character
+that walks through the world moves every frame and only its pose is held.
+
+With every row at rate 1 (the default) nothing here runs and every stage takes all rows: results
+are exactly those of a world that never used this.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from ._quat import JIT
+from ._simd import WIDTH, deinterleave3, interleave3, prefer_wide_vectors
+from .columns import live
+
+#: The rows argument of a kernel meaning "every live row, in order".
+ALL_ROWS = np.full(1, -1, np.int64)
+
+
+@njit(inline="always", **JIT)
+def row_of(rows, k):
+    """Row ``k`` of a rows argument (``ALL_ROWS``: ``k`` itself)."""
+    return np.int64(k) if rows[0] < 0 else rows[k]  # np.int64: a prange index may be unsigned
+
+
+@njit(inline="always", **JIT)
+def row_count(rows, n):
+    """How many rows a rows argument names, of ``n`` live rows (a kernel's loop count)."""
+    return n if rows.shape[0] == 1 and rows[0] < 0 else rows.shape[0]
+
+
+def schedule_updates(table, dt: float = 0.0) -> None:
+    """Stage 0: write ``update_due (n,) int8`` for this frame and keep the due rows on the table.
+
+    Does nothing (every row due) unless the table's ``reduced_rate`` is set (by
+    :meth:`oslecs.World.set_update_rate`). Counts the table's frames in ``table.frame``.
+    """
+    if not getattr(table, "reduced_rate", False):
+        table.due = None
+        return
+    every, due = live(table, "schedule_updates", "update_every", "update_due")
+    frame = getattr(table, "frame", 0)
+    table.frame = frame + 1
+    rows = np.empty(table.count, np.int64)
+    count = _schedule(every, table.entity[: table.count], frame, due, rows)
+    table.due = (table.count, ALL_ROWS if count == table.count else rows[:count])
+
+
+def due_rows(table):
+    """The rows the stages update this frame: ``ALL_ROWS``, or the due rows ``(m,) int64`` in order."""
+    due = getattr(table, "due", None)
+    if due is None or due[0] != table.count:
+        return ALL_ROWS
+    return due[1]
+
+
+@njit(**JIT)
+def _schedule(every, entity, frame, due, rows):
+    # (frame + entity) % every in float64 (exact below 2**52; 64-bit integer division is slow)
+    count = 0
+    for i in range(every.shape[0]):
+        f = float(frame + entity[i])
+        k = float(every[i])
+        d = f - k * np.floor(f / k) == 0.0
+        due[i] = d
+        if d:
+            rows[count] = i
+            count += 1
+    return count
+
+
+def move_held_poses(table, dt: float = 0.0) -> None:
+    """Stage 4c: carry each held row's joint matrices and skinned mesh along with its placement.
+
+    For a row not due this frame whose ``placement`` differs from ``placement_posed`` (the one its
+    matrices were made with): ``D = placement @ inverse(placement_posed)``, then
+    ``model_matrices[j] = D @ model_matrices[j]``, vertices ``D @ v``, normals the unit
+    ``D[:3, :3] @ n`` (as the skinning stage treats its matrices; rows with skinning off keep
+    their mesh), and ``placement_posed = placement``. The result is the held pose at the current
+    placement: what forward kinematics and skinning of the held local pose would give, up to
+    rounding. Nothing runs when every row is due.
+    """
+    if due_rows(table) is ALL_ROWS:
+        return
+    due, enabled, placement, posed, model, verts, normals = live(
+        table, "move_held_poses", "update_due", "skin_enabled", "placement", "placement_posed", "model_matrices",
+        "vertices", "normals")
+    _move_held(due, enabled, placement, posed, model, verts.reshape(-1), normals.reshape(-1), verts.shape[1])
+
+
+@njit(inline="always", **JIT)
+def _delta(p, q):
+    """``p @ inverse(q)`` for affine 4x4 ``p`` and ``q`` (float32), computed in float64: a 4x4 float32."""
+    a00, a01, a02 = float(q[0, 0]), float(q[0, 1]), float(q[0, 2])
+    a10, a11, a12 = float(q[1, 0]), float(q[1, 1]), float(q[1, 2])
+    a20, a21, a22 = float(q[2, 0]), float(q[2, 1]), float(q[2, 2])
+    c00, c01, c02 = a11 * a22 - a12 * a21, a02 * a21 - a01 * a22, a01 * a12 - a02 * a11
+    c10, c11, c12 = a12 * a20 - a10 * a22, a00 * a22 - a02 * a20, a02 * a10 - a00 * a12
+    c20, c21, c22 = a10 * a21 - a11 * a20, a01 * a20 - a00 * a21, a00 * a11 - a01 * a10
+    det = a00 * c00 + a01 * c10 + a02 * c20  # 0 only for a singular placement: the mesh was flat anyway
+    if det == 0.0:
+        det = 1.0
+    inv = np.empty((4, 4))
+    inv[0, 0], inv[0, 1], inv[0, 2] = c00 / det, c01 / det, c02 / det
+    inv[1, 0], inv[1, 1], inv[1, 2] = c10 / det, c11 / det, c12 / det
+    inv[2, 0], inv[2, 1], inv[2, 2] = c20 / det, c21 / det, c22 / det
+    for r in range(3):
+        inv[r, 3] = -(inv[r, 0] * q[0, 3] + inv[r, 1] * q[1, 3] + inv[r, 2] * q[2, 3])
+    out = np.zeros((4, 4), np.float32)
+    for r in range(3):
+        for c in range(4):
+            x = float(p[r, 0]) * inv[0, c] + float(p[r, 1]) * inv[1, c] + float(p[r, 2]) * inv[2, c]
+            out[r, c] = x + float(p[r, 3]) if c == 3 else x
+    out[3, 3] = 1.0
+    return out
+
+
+@njit(inline="always", **JIT)
+def _rigid(d, work, normal):
+    """The WIDTH points ``work[:3 * WIDTH]`` (rows x, y, z) through ``d`` into ``work[3 * WIDTH:]``;
+    as directions, made unit length (zero stays zero), when ``normal``."""
+    o = 3 * WIDTH
+    for h in range(WIDTH):
+        x, y, z = work[h], work[WIDTH + h], work[2 * WIDTH + h]
+        px = d[0, 0] * x + d[0, 1] * y + d[0, 2] * z
+        py = d[1, 0] * x + d[1, 1] * y + d[1, 2] * z
+        pz = d[2, 0] * x + d[2, 1] * y + d[2, 2] * z
+        if normal:
+            length2 = px * px + py * py + pz * pz
+            inv = np.float32(1.0) / np.sqrt(length2) if length2 > np.float32(0.0) else np.float32(0.0)
+            px, py, pz = px * inv, py * inv, pz * inv
+        else:
+            px, py, pz = px + d[0, 3], py + d[1, 3], pz + d[2, 3]
+        work[o + h] = px
+        work[o + WIDTH + h] = py
+        work[o + 2 * WIDTH + h] = pz
+
+
+@njit(parallel=True, **JIT)
+def _move_held(due, enabled, placement, posed, model, verts, normals, nv):
+    # verts, normals: (n * 3 * nv,) float32, row after row; WIDTH points at a time, then the rest
+    for i in prange(due.shape[0]):
+        prefer_wide_vectors()
+        if due[i]:
+            continue
+        same = True
+        for r in range(3):
+            for c in range(4):
+                if placement[i, r, c] != posed[i, r, c]:
+                    same = False
+        if same:
+            continue
+        d = _delta(placement[i], posed[i])
+        for j in range(model.shape[1]):
+            m = model[i, j]
+            for c in range(4):
+                x, y, z = m[0, c], m[1, c], m[2, c]
+                for r in range(3):
+                    m[r, c] = d[r, 0] * x + d[r, 1] * y + d[r, 2] * z + (d[r, 3] if c == 3 else np.float32(0.0))
+        if enabled[i]:
+            work = np.empty(6 * WIDTH, np.float32)
+            at = i * 3 * nv
+            full = nv // WIDTH
+            for arr, normal in ((verts, False), (normals, True)):
+                for run in range(full):
+                    deinterleave3(arr, at + 3 * WIDTH * run, work, 0)
+                    _rigid(d, work, normal)
+                    interleave3(work, 3 * WIDTH, arr, at + 3 * WIDTH * run)
+                rest = nv - WIDTH * full
+                if rest:
+                    for e in range(3 * WIDTH):
+                        work[e] = 0.0
+                    for h in range(rest):
+                        for c in range(3):
+                            work[c * WIDTH + h] = arr[at + 3 * (WIDTH * full + h) + c]
+                    _rigid(d, work, normal)
+                    for h in range(rest):
+                        for c in range(3):
+                            arr[at + 3 * (WIDTH * full + h) + c] = work[3 * WIDTH + c * WIDTH + h]
+        for r in range(4):
+            for c in range(4):
+                posed[i, r, c] = placement[i, r, c]
