@@ -311,6 +311,7 @@ def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=Fal
     rng = frame_range(scene, frames)
     path = Path(out or o["path"])
     ground = data["ground"]
+    detail = data["level_of_detail"]
     lights = _lights(data["lights"])
     t_build = _time.perf_counter()
     run = build(scene, effect_kinds)
@@ -334,6 +335,9 @@ def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=Fal
                     run.fire_actions(now)
                     if f:
                         run.travel(dt)
+                    if len(detail["update_every"]) > 1:
+                        eye = camera_at(run, now, width / height).position
+                        run.world.set_update_rate_by_distance(eye, detail["distances"], detail["update_every"])
                     run.world.step(dt if f else 0.0)
                     t1 = _time.perf_counter()
                     if f < rng.start:

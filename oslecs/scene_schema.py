@@ -355,6 +355,26 @@ OUTPUT = Table({
     "background": color([0.78, 0.84, 0.9], doc="background colour"),
 }, doc="What is rendered and where it goes.")
 
+def _detail_extra(out, path, problems):
+    d, every = out.get("distances") or [], out.get("update_every") or []
+    if any(b <= a for a, b in zip(d, d[1:])):
+        problems.append(Problem(f"{path}.distances", f"expected distances in ascending order, got {show(d)}"))
+    if len(every) != len(d) + 1:
+        problems.append(Problem(f"{path}.update_every", f"expected {len(d) + 1} rates (one more than distances, "
+                                                        f"nearest band first), got {show(every)}"))
+
+
+LEVEL_OF_DETAIL = Table({
+    "distances": list_of(number(low=0), default=[], doc="limits of the distance bands from the camera, ascending",
+                         unit="m", example="[15, 40]"),
+    "update_every": list_of(number(integer=True, low=1), default=[1],
+                            doc="frames between two poses of a character in each band, the nearest band first "
+                                "(one more entry than distances)", example="[1, 2, 4]"),
+}, doc="Update-rate optimisation (oslecs.World.set_update_rate_by_distance): characters farther from the camera "
+       "are posed less often and hold their pose in between, carried along with their placement; their clocks "
+       "keep running. Measured from the camera eye every frame; the default poses everyone every frame.",
+    extra=_detail_extra)
+
 SCENE = Table({
     "scene": Table({
         "name": string("", doc="title"),
@@ -367,6 +387,7 @@ SCENE = Table({
     "models": Table({}, entry=MODEL, doc="Models by name."),
     "crowd": CROWD,
     "camera": CAMERA,
+    "level_of_detail": LEVEL_OF_DETAIL,
     "lights": LIGHT,
     "ground": GROUND,
     "output": OUTPUT,

@@ -352,6 +352,8 @@ class World(LayerControl, AttachmentControl):
             table = self._table_list[int(slot)]
             table.columns["update_every"][self._entity_row[ids[sel]]] = values[sel]
             table.reduced_rate = bool(np.any(table.columns["update_every"][: table.count] > 1))
+            if not table.reduced_rate:
+                table.columns["update_due"][: table.count] = 1  # every row due from now on
 
     def set_update_rate_by_distance(self, eye, distances, every, model: Model | None = None) -> None:
         """Rates by distance from ``eye`` (a point, world units) to each character's placement origin:

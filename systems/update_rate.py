@@ -12,7 +12,7 @@ along rigidly (``D = placement @ inverse(placement at the last update)``), so a 
 that walks through the world moves every frame and only its pose is held.
 
 With every row at rate 1 (the default) nothing here runs and every stage takes all rows: results
-are exactly those of a world that never used this.
+are exactly those of a world that never used this (``update_due`` is then 1 for every row).
 """
 
 from __future__ import annotations

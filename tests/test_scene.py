@@ -101,6 +101,15 @@ def test_bad_enum_type_and_range_errors(tmp_path):
     assert "crowd[0].count: expected an integer >= 0, got -3" in report
 
 
+def test_level_of_detail_errors(tmp_path):
+    report = problems(tmp_path, FOX + "\n[level_of_detail]\ndistances = [20, 10]\nupdate_every = [1, 0]\n").report()
+    assert "level_of_detail.distances: expected distances in ascending order, got [20, 10]" in report
+    assert "level_of_detail.update_every[1]: expected an integer >= 1, got 0" in report
+    report = problems(tmp_path, FOX + "\n[level_of_detail]\ndistances = [10]\nupdate_every = [1, 2, 4]\n").report()
+    assert "level_of_detail.update_every: expected 2 rates (one more than distances" in report
+    assert "(line" in report
+
+
 def test_distribution_errors(tmp_path):
     err = problems(tmp_path, FOX.replace("clip = [0.8, 1.2]", "clipp = [0.8, 1.2]")
                    .replace("time = {uniform = [0, 1]}", "time = {uniform = [1, 0]}"))
