@@ -108,8 +108,10 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
 
 # The kernel runs over blocks of LANES characters. A block's palette is stored transposed,
 # pal[p, e * LANES + b] (element e of character b's 3x4 matrix p), so the loops over b read
-# contiguous memory and compile to SIMD code; every index is a constant offset from a row view
-# (no wraparound select, no runtime alias checks between 48 separately strided accesses).
+# contiguous memory and compile to SIMD code; every index is a constant offset in a palette row,
+# indexed in place as pal[p, e * LANES + b] (a row view per influence and vertex cost a reference
+# count increment and decrement, out-of-line calls, in the innermost loop; without them the stage
+# ran 1.03-1.22x faster).
 # Lanes past the last character repeat it, so every character goes through the same code.
 # Outputs are staged out[(3 * r + c) * LANES + b] for vertex r of the run and coordinate c (the
 # normals NRM further on): for character b the run's 48 floats are a column of that 48 x LANES
@@ -122,18 +124,24 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
 
 
 @njit(inline="always", **JIT)
-def _mul(r, w, b):
-    return (w * r[b], w * r[LANES + b], w * r[2 * LANES + b], w * r[3 * LANES + b],
-            w * r[4 * LANES + b], w * r[5 * LANES + b], w * r[6 * LANES + b], w * r[7 * LANES + b],
-            w * r[8 * LANES + b], w * r[9 * LANES + b], w * r[10 * LANES + b], w * r[11 * LANES + b])
+def _mul(pal, p, w, b):
+    """``w`` times character b's matrix ``p`` of a block's palette (``pal[p, e * LANES + b]``, element e):
+    indexed in place, not through a row view (a view per influence and vertex cost a reference count
+    increment and decrement, out-of-line calls, in the innermost loop)."""
+    return (w * pal[p, b], w * pal[p, LANES + b], w * pal[p, 2 * LANES + b], w * pal[p, 3 * LANES + b],
+            w * pal[p, 4 * LANES + b], w * pal[p, 5 * LANES + b], w * pal[p, 6 * LANES + b],
+            w * pal[p, 7 * LANES + b], w * pal[p, 8 * LANES + b], w * pal[p, 9 * LANES + b],
+            w * pal[p, 10 * LANES + b], w * pal[p, 11 * LANES + b])
 
 
 @njit(inline="always", **JIT)
-def _mad(m, r, w, b):
-    return (fma(w, r[b], m[0]), fma(w, r[LANES + b], m[1]), fma(w, r[2 * LANES + b], m[2]),
-            fma(w, r[3 * LANES + b], m[3]), fma(w, r[4 * LANES + b], m[4]), fma(w, r[5 * LANES + b], m[5]),
-            fma(w, r[6 * LANES + b], m[6]), fma(w, r[7 * LANES + b], m[7]), fma(w, r[8 * LANES + b], m[8]),
-            fma(w, r[9 * LANES + b], m[9]), fma(w, r[10 * LANES + b], m[10]), fma(w, r[11 * LANES + b], m[11]))
+def _mad(m, pal, p, w, b):
+    return (fma(w, pal[p, b], m[0]), fma(w, pal[p, LANES + b], m[1]), fma(w, pal[p, 2 * LANES + b], m[2]),
+            fma(w, pal[p, 3 * LANES + b], m[3]), fma(w, pal[p, 4 * LANES + b], m[4]),
+            fma(w, pal[p, 5 * LANES + b], m[5]), fma(w, pal[p, 6 * LANES + b], m[6]),
+            fma(w, pal[p, 7 * LANES + b], m[7]), fma(w, pal[p, 8 * LANES + b], m[8]),
+            fma(w, pal[p, 9 * LANES + b], m[9]), fma(w, pal[p, 10 * LANES + b], m[10]),
+            fma(w, pal[p, 11 * LANES + b], m[11]))
 
 
 @njit(inline="always", **JIT)
@@ -179,39 +187,40 @@ def _skin_vertex(pal, count, joints, weights, v, px, py, pz, qx, qy, qz, acc, ou
     """One vertex for the LANES characters of a block; one SIMD loop per influence count."""
     k = count[v]
     if k == 1:
-        r0, w0 = pal[joints[v, 0]], weights[v, 0]
+        p0, w0 = joints[v, 0], weights[v, 0]
         for b in range(LANES):
-            _emit(_mul(r0, w0, b), px, py, pz, qx, qy, qz, out, o + b)
+            _emit(_mul(pal, p0, w0, b), px, py, pz, qx, qy, qz, out, o + b)
     elif k == 2:
-        r0, w0, r1, w1 = pal[joints[v, 0]], weights[v, 0], pal[joints[v, 1]], weights[v, 1]
+        p0, w0, p1, w1 = joints[v, 0], weights[v, 0], joints[v, 1], weights[v, 1]
         for b in range(LANES):
-            _emit(_mad(_mul(r0, w0, b), r1, w1, b), px, py, pz, qx, qy, qz, out, o + b)
+            _emit(_mad(_mul(pal, p0, w0, b), pal, p1, w1, b), px, py, pz, qx, qy, qz, out, o + b)
     elif k == 3:
-        r0, w0, r1, w1 = pal[joints[v, 0]], weights[v, 0], pal[joints[v, 1]], weights[v, 1]
-        r2, w2 = pal[joints[v, 2]], weights[v, 2]
+        p0, w0, p1, w1 = joints[v, 0], weights[v, 0], joints[v, 1], weights[v, 1]
+        p2, w2 = joints[v, 2], weights[v, 2]
         for b in range(LANES):
-            _emit(_mad(_mad(_mul(r0, w0, b), r1, w1, b), r2, w2, b), px, py, pz, qx, qy, qz, out, o + b)
+            _emit(_mad(_mad(_mul(pal, p0, w0, b), pal, p1, w1, b), pal, p2, w2, b), px, py, pz, qx, qy, qz, out,
+                  o + b)
     elif k == 4:
-        r0, w0, r1, w1 = pal[joints[v, 0]], weights[v, 0], pal[joints[v, 1]], weights[v, 1]
-        r2, w2, r3, w3 = pal[joints[v, 2]], weights[v, 2], pal[joints[v, 3]], weights[v, 3]
+        p0, w0, p1, w1 = joints[v, 0], weights[v, 0], joints[v, 1], weights[v, 1]
+        p2, w2, p3, w3 = joints[v, 2], weights[v, 2], joints[v, 3], weights[v, 3]
         for b in range(LANES):
-            _emit(_mad(_mad(_mad(_mul(r0, w0, b), r1, w1, b), r2, w2, b), r3, w3, b), px, py, pz, qx, qy, qz,
-                  out, o + b)
+            _emit(_mad(_mad(_mad(_mul(pal, p0, w0, b), pal, p1, w1, b), pal, p2, w2, b), pal, p3, w3, b),
+                  px, py, pz, qx, qy, qz, out, o + b)
     elif k == 0:
         zero = np.float32(0.0)
         m = (zero, zero, zero, zero, zero, zero, zero, zero, zero, zero, zero, zero)
         for b in range(LANES):
             _emit(m, px, py, pz, qx, qy, qz, out, o + b)
     else:  # more than four: accumulate the blended matrices in acc, one SIMD loop per influence
-        r0, w0 = pal[joints[v, 0]], weights[v, 0]
-        for e in range(12 * LANES):
-            acc[e] = w0 * r0[e]
+        p0, w0 = joints[v, 0], weights[v, 0]
+        for e in range(12 * LANES):  # acc: (1, 12 * LANES)
+            acc[0, e] = w0 * pal[p0, e]
         for kk in range(1, k):
-            r, w = pal[joints[v, kk]], weights[v, kk]
+            p, w = joints[v, kk], weights[v, kk]
             for e in range(12 * LANES):
-                acc[e] = fma(w, r[e], acc[e])
+                acc[0, e] = fma(w, pal[p, e], acc[0, e])
         for b in range(LANES):
-            _emit(_mul(acc, np.float32(1.0), b), px, py, pz, qx, qy, qz, out, o + b)
+            _emit(_mul(acc, 0, np.float32(1.0), b), px, py, pz, qx, qy, qz, out, o + b)
 
 
 @njit(inline="always", **JIT)
@@ -301,7 +310,7 @@ def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals
         prefer_wide_vectors()  # the 16-lane loops in one AVX-512 register, not two halves
         work = scratch[c]
         pal = work[: npal * 12 * LANES].reshape((npal, 12 * LANES))
-        acc = work[npal * 12 * LANES: (npal + 1) * 12 * LANES]
+        acc = work[npal * 12 * LANES: (npal + 1) * 12 * LANES].reshape((1, 12 * LANES))
         out = work[(npal + 1) * 12 * LANES: (npal + 1) * 12 * LANES + 2 * NRM]
         carry_at = (npal + 1) * 12 * LANES + 2 * NRM
         carry = work[carry_at: carry_at + 2 * WIDTH * LANES]  # positions, then normals: WIDTH per lane
