@@ -37,8 +37,17 @@ def _sin_ratio(s, xm1):
 @njit(inline="always", **JIT)
 def slerp_into(out, a, b, s):
     """``out[:4] = slerp(a, b, s)`` along the shorter arc; a, b are unit xyzw quaternions."""
-    ax, ay, az, aw = a[0], a[1], a[2], a[3]
-    bx, by, bz, bw = b[0], b[1], b[2], b[3]
+    x, y, z, w = slerp(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3], s)
+    out[0] = x
+    out[1] = y
+    out[2] = z
+    out[3] = w
+
+
+@njit(inline="always", **JIT)
+def slerp(ax, ay, az, aw, bx, by, bz, bw, s):
+    """``slerp(a, b, s)`` along the shorter arc as an xyzw tuple, for unit xyzw quaternions given
+    by their components (no array views: a kernel's innermost loop indexes its arrays in place)."""
     d = ax * bx + ay * by + az * bz + aw * bw
     if d < 0.0:
         bx, by, bz, bw, d = -bx, -by, -bz, -bw, -d
@@ -57,10 +66,5 @@ def slerp_into(out, a, b, s):
     w = wa * aw + wb * bw
     n = math.sqrt(x * x + y * y + z * z + w * w)
     if n > 0.0:
-        x, y, z, w = x / n, y / n, z / n, w / n
-    else:
-        x, y, z, w = 0.0, 0.0, 0.0, 1.0
-    out[0] = x
-    out[1] = y
-    out[2] = z
-    out[3] = w
+        return x / n, y / n, z / n, w / n
+    return 0.0, 0.0, 0.0, 1.0

@@ -5,7 +5,7 @@ from __future__ import annotations
 from numba import njit, prange
 
 from .columns import live
-from .local_to_model import local_matrix, store_product
+from .local_to_model import joint_rows, local_matrix, store_product
 from .update_rate import ALL_ROWS, due_rows
 
 # No cache=True here: each kernel is compiled with one effect function in it (see _kernels), and
@@ -100,7 +100,7 @@ def _kernels(fn):
                     fn(time, phase, params[r], k, joint_data[k], out[joints[k]])
                     for e in range(desc_start[k], desc_start[k + 1]):
                         d = desc[e]
-                        store_product(out[parents[d]], local_matrix(lt[i, d], lr[i, d], ls[i, d]), out[d])
+                        store_product(joint_rows(model, i, parents[d]), local_matrix(lt, lr, ls, i, d), model, i, d)
 
         kernels = _BY_FUNCTION[fn] = (apply_pre, apply_post)
     return kernels

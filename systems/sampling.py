@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ._quat import JIT, slerp_into
+from ._quat import JIT, slerp
 from .columns import live
 from .update_rate import ALL_ROWS, due_rows, row_count, row_of
 
@@ -62,14 +62,15 @@ def _segment(times, k0, count, t):
 
 
 @njit(inline="always", **JIT)
-def _sample_vector(out, width, times, values, k0, k, s, v0, interp, is_rotation):
-    """The track whose keys start at ``times[k0]`` and ``values[v0]``, between keys ``k`` and
-    ``k + 1`` at fraction ``s`` (:func:`_segment`)."""
+def _sample_vector(out, i, layer, j, width, times, values, k0, k, s, v0, interp, is_rotation):
+    """``out[i, layer, j]``: the track whose keys start at ``times[k0]`` and ``values[v0]``, between
+    keys ``k`` and ``k + 1`` at fraction ``s`` (:func:`_segment`). Indexed in place (a view per
+    channel cost a reference count increment and decrement, out-of-line calls)."""
     if interp == _CUBIC:
         a = v0 + 3 * k + 1
         if s == 0.0:
             for d in range(width):
-                out[d] = values[a, d]
+                out[i, layer, j, d] = values[a, d]
         else:
             dt = times[k0 + k + 1] - times[k0 + k]
             b = v0 + 3 * (k + 1) + 1
@@ -80,28 +81,34 @@ def _sample_vector(out, width, times, values, k0, k, s, v0, interp, is_rotation)
             h01 = -2 * s3 + 3 * s2
             h11 = (s3 - s2) * dt
             for d in range(width):
-                out[d] = (h00 * values[a, d] + h10 * values[a + 1, d] + h01 * values[b, d]
-                          + h11 * values[b - 1, d])
+                out[i, layer, j, d] = (h00 * values[a, d] + h10 * values[a + 1, d] + h01 * values[b, d]
+                                       + h11 * values[b - 1, d])
         if is_rotation:
-            norm = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3])
+            x, y, z, w = out[i, layer, j, 0], out[i, layer, j, 1], out[i, layer, j, 2], out[i, layer, j, 3]
+            norm = math.sqrt(x * x + y * y + z * z + w * w)
             if norm > 0.0:
                 for d in range(4):
-                    out[d] = out[d] / norm
+                    out[i, layer, j, d] = out[i, layer, j, d] / norm
             else:
-                out[0] = 0.0
-                out[1] = 0.0
-                out[2] = 0.0
-                out[3] = 1.0
+                out[i, layer, j, 0] = 0.0
+                out[i, layer, j, 1] = 0.0
+                out[i, layer, j, 2] = 0.0
+                out[i, layer, j, 3] = 1.0
         return
     a = v0 + k
     if s == 0.0 or interp == _STEP:
         for d in range(width):
-            out[d] = values[a, d]
+            out[i, layer, j, d] = values[a, d]
     elif is_rotation:
-        slerp_into(out, values[a], values[a + 1], s)
+        x, y, z, w = slerp(values[a, 0], values[a, 1], values[a, 2], values[a, 3], values[a + 1, 0], values[a + 1, 1],
+                           values[a + 1, 2], values[a + 1, 3], s)
+        out[i, layer, j, 0] = x
+        out[i, layer, j, 1] = y
+        out[i, layer, j, 2] = z
+        out[i, layer, j, 3] = w
     else:
         for d in range(width):
-            out[d] = values[a, d] + s * (values[a + 1, d] - values[a, d])
+            out[i, layer, j, d] = values[a, d] + s * (values[a + 1, d] - values[a, d])
 
 
 @njit(parallel=True, **JIT)
@@ -126,7 +133,7 @@ def _sample(rows, clip, sample_time, key_start, key_count, value_start, interp, 
                     if k0 != searched:
                         k, s = _segment(times, k0, key_count[c, j, 0], t)
                         searched = k0
-                    _sample_vector(out_t[i, layer, j], 3, times, values, k0, k, s, value_start[c, j, 0],
+                    _sample_vector(out_t, i, layer, j, 3, times, values, k0, k, s, value_start[c, j, 0],
                                    interp[c, j, 0], False)
                 k0 = key_start[c, j, 1]
                 if k0 < 0:
@@ -136,7 +143,7 @@ def _sample(rows, clip, sample_time, key_start, key_count, value_start, interp, 
                     if k0 != searched:
                         k, s = _segment(times, k0, key_count[c, j, 1], t)
                         searched = k0
-                    _sample_vector(out_r[i, layer, j], 4, times, values, k0, k, s, value_start[c, j, 1],
+                    _sample_vector(out_r, i, layer, j, 4, times, values, k0, k, s, value_start[c, j, 1],
                                    interp[c, j, 1], True)
                 k0 = key_start[c, j, 2]
                 if k0 < 0:
@@ -146,5 +153,5 @@ def _sample(rows, clip, sample_time, key_start, key_count, value_start, interp, 
                     if k0 != searched:
                         k, s = _segment(times, k0, key_count[c, j, 2], t)
                         searched = k0
-                    _sample_vector(out_s[i, layer, j], 3, times, values, k0, k, s, value_start[c, j, 2],
+                    _sample_vector(out_s, i, layer, j, 3, times, values, k0, k, s, value_start[c, j, 2],
                                    interp[c, j, 2], False)

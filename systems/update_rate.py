@@ -163,11 +163,11 @@ def _move_held(due, enabled, placement, posed, model, verts, normals, nv):
             continue
         d = _delta(placement[i], posed[i])
         for j in range(model.shape[1]):
-            m = model[i, j]
             for c in range(4):
-                x, y, z = m[0, c], m[1, c], m[2, c]
+                x, y, z = model[i, j, 0, c], model[i, j, 1, c], model[i, j, 2, c]
                 for r in range(3):
-                    m[r, c] = d[r, 0] * x + d[r, 1] * y + d[r, 2] * z + (d[r, 3] if c == 3 else np.float32(0.0))
+                    model[i, j, r, c] = (d[r, 0] * x + d[r, 1] * y + d[r, 2] * z
+                                         + (d[r, 3] if c == 3 else np.float32(0.0)))
         if enabled[i]:
             work = np.empty(6 * WIDTH, np.float32)
             at = i * 3 * nv
