@@ -163,10 +163,12 @@ def _emit(m, px, py, pz, qx, qy, qz, out, o):
 
 
 @njit(inline="always", **JIT)
-def _product(a, q, r, c):
-    """Element ``(r, c)`` of the affine product ``a @ q`` (3x4 parts of 4x4 matrices)."""
-    x = fma(a[r, 2], q[2, c], fma(a[r, 1], q[1, c], a[r, 0] * q[0, c]))
-    return x + a[r, 3] if c == 3 else x
+def _product(model, i, j, inverse_bind, p, r, c):
+    """Element ``(r, c)`` of the affine product ``model[i, j] @ inverse_bind[p]`` (3x4 parts of 4x4
+    matrices), indexed in place."""
+    x = fma(model[i, j, r, 2], inverse_bind[p, 2, c],
+            fma(model[i, j, r, 1], inverse_bind[p, 1, c], model[i, j, r, 0] * inverse_bind[p, 0, c]))
+    return x + model[i, j, r, 3] if c == 3 else x
 
 
 @njit(inline="always", **JIT)
@@ -174,12 +176,10 @@ def _build_palette(model, rows, i0, nb, palette_joints, inverse_bind, pal):
     for b in range(LANES):
         i = row_of(rows, i0 + min(b, nb - 1))
         for p in range(palette_joints.shape[0]):
-            a = model[i, palette_joints[p]]
-            q = inverse_bind[p]
-            row = pal[p]
+            j = palette_joints[p]
             for r in range(3):
                 for c in range(4):
-                    row[(4 * r + c) * LANES + b] = _product(a, q, r, c)
+                    pal[p, (4 * r + c) * LANES + b] = _product(model, i, j, inverse_bind, p, r, c)
 
 
 @njit(inline="always", **JIT)
@@ -228,12 +228,11 @@ def _build_single_palette(model, i, palette_joints, inverse_bind, pal):
     """Character ``i``'s skinning matrices, ``pal[16 * p + e]`` (element e of its 3x4 matrix p, then
     four zeros): one vector per matrix, as :func:`_build_palette` computes them."""
     for p in range(palette_joints.shape[0]):
-        a = model[i, palette_joints[p]]
-        q = inverse_bind[p]
+        j = palette_joints[p]
         o = 16 * p
         for r in range(3):
             for c in range(4):
-                pal[o + 4 * r + c] = _product(a, q, r, c)
+                pal[o + 4 * r + c] = _product(model, i, j, inverse_bind, p, r, c)
         for e in range(12, 16):
             pal[o + e] = np.float32(0.0)
 
