@@ -355,10 +355,13 @@ def bench(workloads, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, before_ma
     """The whole report: machine, bandwidth (start and end), every workload at every size."""
     report = {"benchmark": "pipeline", "frames": frames, "warmup": warmup, "dt": dt,
               "load_average_start": _load(), "bandwidth_start": stream(stream_mb)}
-    report["workloads"] = [bench_workload(w, sizes, frames=frames, warmup=warmup, dt=dt, seed=seed,
-                                          before_max=before_max, naive_max=naive_max, naive_frames=naive_frames,
-                                          reduced_max=reduced_max)
-                           for w in workloads]
+    report["workloads"] = []
+    for w in workloads:
+        start = _cpu_times()
+        result = bench_workload(w, sizes, frames=frames, warmup=warmup, dt=dt, seed=seed, before_max=before_max,
+                                naive_max=naive_max, naive_frames=naive_frames, reduced_max=reduced_max)
+        result["cpu_steal_fraction"] = steal_fraction(start, _cpu_times())
+        report["workloads"].append(result)
     report["bandwidth_end"] = stream(stream_mb)
     report["load_average_end"] = _load()
     report["machine"] = _machine()  # after the kernels ran: numba knows its threading layer then
@@ -413,6 +416,26 @@ def _numba_threads():
     return {"threads": numba.get_num_threads(), "layer": layer}
 
 
+def _cpu_times():
+    """``(steal, total)`` jiffies of all CPUs from /proc/stat (Linux), None elsewhere."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    if len(fields) < 8:
+        return None
+    return fields[7], sum(fields[:8])  # user nice system idle iowait irq softirq steal
+
+
+def steal_fraction(start, end):
+    """Share of the CPU time between two :func:`_cpu_times` readings that the hypervisor gave to
+    other guests (a virtual machine's "steal"): a slow run shows up here. None where unknown."""
+    if start is None or end is None or end[1] <= start[1]:
+        return None
+    return (end[0] - start[0]) / (end[1] - start[1])
+
+
 def _load():
     """The 1-minute load average (other work on the machine shows up here), None where unknown."""
     try:
@@ -451,7 +474,9 @@ def format_table(report: dict) -> str:
                            f"{r['naive']['ratio']:.0f}" if r.get("naive") and r["naive"]["ratio"] else "-"]
                         + [_reduced_cell(r, label) for label in ("reduced", "reduced_walking")])
         widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
-        lines.append(f"{w['name']}: {w['description']}; median ms per frame over {report['frames']} frames")
+        steal = w.get("cpu_steal_fraction")
+        lines.append(f"{w['name']}: {w['description']}; median ms per frame over {report['frames']} frames"
+                     + ("" if steal is None else f"; CPU time stolen by the hypervisor: {100 * steal:.0f}%"))
         for k, row in enumerate(rows):
             lines.append("  ".join(cell.rjust(wd) for cell, wd in zip(row, widths)))
             if k == 0:

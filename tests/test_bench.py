@@ -35,6 +35,17 @@ def test_bench_pipeline_report_shape():
     for label in ("reduced", "reduced_walking"):
         assert set(red[label]["stages_ms"]) == STAGES and red[label]["over_full_rate"] > 0
     assert "walking ms (x)" in format_table(report)
+    steal = w["cpu_steal_fraction"]
+    assert steal is None or 0 <= steal <= 1
+
+
+def test_steal_fraction():
+    from oslecs.bench import _cpu_times, steal_fraction
+
+    assert steal_fraction((10, 1000), (60, 2000)) == 0.05
+    assert steal_fraction(None, (1, 2)) is None and steal_fraction((5, 100), (5, 100)) is None
+    now = _cpu_times()
+    assert now is None or (0 <= now[0] <= now[1])
 
 
 def test_reduced_rate_builds_pose_the_expected_share():
