@@ -42,7 +42,8 @@ def _workload(w) -> list:
                        f"{r['speedup']:.2f}, {r['skin_speedup']:.2f}" if b and r.get("speedup") else "",
                        f"{nv['per_character_us']:.0f} ({nv['ratio']:.0f}x)" if nv and nv.get("ratio") else ""])
     steal = w.get("cpu_steal_fraction")
-    note = [] if steal is None else [f"CPU time stolen by the hypervisor while this workload ran: {100 * steal:.0f}%", ""]
+    note = [] if steal is None else [f"CPU time stolen by the hypervisor while this workload ran: {100 * steal:.0f}%",
+                                     ""]
     return [f"### {w['name']}: {w['description']}", ""] + note + _table(head, rows) + [""]
 
 

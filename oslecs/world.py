@@ -370,7 +370,8 @@ class World(LayerControl, AttachmentControl):
         if d.ndim != 1 or not np.all(np.isfinite(d)) or np.any(np.diff(d) <= 0):
             raise ApiError(f"distances: expected finite distances in ascending order, got {np.ravel(d).tolist()}")
         if rates.ndim != 1 or len(rates) != len(d) + 1:
-            raise ApiError(f"every: expected {len(d) + 1} rates (one more than distances), got {np.ravel(rates).tolist()}")
+            raise ApiError(f"every: expected {len(d) + 1} rates (one more than distances), "
+                           f"got {np.ravel(rates).tolist()}")
         tables = self._table_list if model is None else [self.table(model)]
         for table in tables:
             n = table.count

@@ -27,8 +27,9 @@ def sample_clips(table, dt: float = 0.0) -> None:
     clip, time, out_t, out_r, out_s = live(table, "sample_clips", "layer_clip", "layer_sample_time",
                                            "layer_translation", "layer_rotation", "layer_scale")
     rt = table.runtime
-    _sample(due_rows(table), clip, time, rt.track_key_start, rt.track_key_count, rt.track_value_start, rt.track_interp, rt.times,
-            rt.values, rt.rest_translation, rt.rest_rotation, rt.rest_scale, out_t, out_r, out_s)
+    _sample(due_rows(table), clip, time, rt.track_key_start, rt.track_key_count, rt.track_value_start,
+            rt.track_interp, rt.times, rt.values, rt.rest_translation, rt.rest_rotation, rt.rest_scale,
+            out_t, out_r, out_s)
 
 
 def sample_pose(runtime, clip: int, time: float):
@@ -36,9 +37,9 @@ def sample_pose(runtime, clip: int, time: float):
     j = runtime.num_joints
     out = (np.zeros((1, 1, j, 3), np.float32), np.zeros((1, 1, j, 4), np.float32), np.zeros((1, 1, j, 3), np.float32))
     rt = runtime
-    _sample(ALL_ROWS, np.array([[clip]], np.int32), np.array([[time]], np.float64), rt.track_key_start, rt.track_key_count,
-            rt.track_value_start, rt.track_interp, rt.times, rt.values, rt.rest_translation, rt.rest_rotation,
-            rt.rest_scale, *out)
+    _sample(ALL_ROWS, np.array([[clip]], np.int32), np.array([[time]], np.float64), rt.track_key_start,
+            rt.track_key_count, rt.track_value_start, rt.track_interp, rt.times, rt.values, rt.rest_translation,
+            rt.rest_rotation, rt.rest_scale, *out)
     return out[0][0, 0], out[1][0, 0], out[2][0, 0]
 
 
