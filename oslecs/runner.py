@@ -335,7 +335,7 @@ def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=Fal
                     run.fire_actions(now)
                     if f:
                         run.travel(dt)
-                    if len(detail["update_every"]) > 1:
+                    if max(detail["update_every"]) > 1:
                         eye = camera_at(run, now, width / height).position
                         run.world.set_update_rate_by_distance(eye, detail["distances"], detail["update_every"])
                     run.world.step(dt if f else 0.0)

@@ -73,7 +73,6 @@ def skin_meshes(table, dt: float = 0.0) -> None:
           STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE)
 
 
-
 def compact_influences(joints, weights):
     """``(count (V,) int32, joints (V, K') int32, weights (V, K') float32)``, ``K' = max(K, 4)``.
 
@@ -109,9 +108,9 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
 # The kernel runs over blocks of LANES characters. A block's palette is stored transposed,
 # pal[p, e * LANES + b] (element e of character b's 3x4 matrix p), so the loops over b read
 # contiguous memory and compile to SIMD code; every index is a constant offset in a palette row,
-# indexed in place as pal[p, e * LANES + b] (a row view per influence and vertex cost a reference
-# count increment and decrement, out-of-line calls, in the innermost loop; without them the stage
-# ran 1.03-1.22x faster).
+# the arrays indexed in place (a row view per influence and vertex cost a reference count
+# increment and decrement, out-of-line calls, in the innermost loop; without them the stage ran
+# 1.03-1.22x faster).
 # Lanes past the last character repeat it, so every character goes through the same code.
 # Outputs are staged out[(3 * r + c) * LANES + b] for vertex r of the run and coordinate c (the
 # normals NRM further on): for character b the run's 48 floats are a column of that 48 x LANES
@@ -125,9 +124,7 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
 
 @njit(inline="always", **JIT)
 def _mul(pal, p, w, b):
-    """``w`` times character b's matrix ``p`` of a block's palette (``pal[p, e * LANES + b]``, element e):
-    indexed in place, not through a row view (a view per influence and vertex cost a reference count
-    increment and decrement, out-of-line calls, in the innermost loop)."""
+    """``w`` times character b's matrix ``p`` of a block's palette (``pal[p, e * LANES + b]``, element e)."""
     return (w * pal[p, b], w * pal[p, LANES + b], w * pal[p, 2 * LANES + b], w * pal[p, 3 * LANES + b],
             w * pal[p, 4 * LANES + b], w * pal[p, 5 * LANES + b], w * pal[p, 6 * LANES + b],
             w * pal[p, 7 * LANES + b], w * pal[p, 8 * LANES + b], w * pal[p, 9 * LANES + b],

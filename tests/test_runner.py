@@ -108,8 +108,11 @@ def test_interrupted_run_leaves_no_output(tmp_path, monkeypatch, capsys):
     assert "interrupted" in capsys.readouterr().err
 
 
-def test_level_of_detail_poses_far_characters_less_often(tmp_path, monkeypatch):
-    """[level_of_detail]: rates by distance from the camera eye, every frame; the far ones take turns."""
+@pytest.mark.parametrize("bands, near", [("distances = [6.2]\nupdate_every = [1, 3]", 1),
+                                         ("update_every = [3]", 3)])
+def test_level_of_detail_poses_far_characters_less_often(tmp_path, monkeypatch, bands, near):
+    """[level_of_detail]: rates by distance from the camera eye, every frame; the far ones take turns
+    (one band: everyone at that rate)."""
     from oslecs import render
 
     seen = []
@@ -124,15 +127,14 @@ def test_level_of_detail_poses_far_characters_less_often(tmp_path, monkeypatch):
         return original(self, world, camera, lights)
 
     monkeypatch.setattr(render.Renderer, "render", record)
-    text = SMALL.replace("count = 4", "count = 8").replace("\n[output]", "\n[level_of_detail]\ndistances = [6.2]\n"
-                                                                          "update_every = [1, 3]\n\n[output]")
+    text = SMALL.replace("count = 4", "count = 8").replace("\n[output]", f"\n[level_of_detail]\n{bands}\n\n[output]")
     assert main(["run", str(scene(tmp_path, text)), "--out", str(tmp_path / "lod"), "--quiet"]) == 0
     held = 0
     for far, rates, due in seen[1:]:
-        assert np.array_equal(rates, np.where(far < 6.2, 1, 3))
+        assert np.array_equal(rates, np.where(far < 6.2, near, 3))
         assert np.all(due[rates == 1] == 1)
         held += int((due == 0).sum())
-    assert 0 < held and any((r == 3).any() for _, r, _ in seen) and any((r == 1).any() for _, r, _ in seen)
+    assert 0 < held and any((r == 3).any() for _, r, _ in seen) and any((r == near).any() for _, r, _ in seen)
 
 
 def test_user_errors_exit_2_in_one_line(tmp_path, capsys):
