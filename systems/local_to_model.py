@@ -19,7 +19,7 @@ def local_to_model(table, dt: float = 0.0) -> None:
     """
     t, q, s, placement, posed, out = live(table, "local_to_model", "local_translation", "local_rotation",
                                           "local_scale", "placement", "placement_posed", "model_matrices")
-    _fk(due_rows(table), table.runtime.parents, t, q, s, placement, 0, posed, out)
+    _fk(due_rows(table), table.runtime.parents, t, q, s, placement, posed, out)
 
 
 @njit(inline="always", **JIT)
@@ -70,7 +70,7 @@ def store_product(a, m, out, i, j):
 
 
 @njit(parallel=True, **JIT)
-def _fk(rows, parents, lt, lr, ls, placement, first, posed, out):
+def _fk(rows, parents, lt, lr, ls, placement, posed, out):
     n = lt.shape[0]
     joints = parents.shape[0]
     for row in prange(row_count(rows, n)):
@@ -78,7 +78,7 @@ def _fk(rows, parents, lt, lr, ls, placement, first, posed, out):
         for r in range(4):
             for c in range(4):
                 posed[i, r, c] = placement[i, r, c]
-        for j in range(first, joints):
+        for j in range(joints):
             m = local_matrix(lt, lr, ls, i, j)
             p = parents[j]
             store_product(placement_rows(placement, i) if p < 0 else joint_rows(out, i, p), m, out, i, j)
