@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from systems.columns import column_specs
+from systems.pose_sharing import shared_count
 from systems.schedule import FRAME
 
 from .attachments import AttachmentControl
@@ -46,6 +47,8 @@ class Table:
         self.reduced_rate = False  # some row may have update_every > 1 (systems.update_rate)
         self.frame = 0  # frames scheduled so far (systems.update_rate)
         self.due = None  # this frame's due rows, (count, rows), written by schedule_updates
+        self.pose_sharing = False  # some row may have share_step > 0 (systems.pose_sharing)
+        self.shared = None  # this frame's shared poses, written by share_poses
         self._reserve(_MIN_CAPACITY)
 
     def _specs(self, layers: int) -> dict:
@@ -200,7 +203,7 @@ class World(LayerControl, AttachmentControl):
         c["placement"][start:stop] = places
         table.entity[start:stop] = ids
         table.count = stop
-        table.due = None
+        table.due = table.shared = None
         self._grow_entities(self._next_id)
         self._entity_table[ids] = self._table_list.index(table)
         self._entity_row[ids] = np.arange(start, stop)
@@ -228,7 +231,7 @@ class World(LayerControl, AttachmentControl):
             table.entity[holes] = table.entity[movers]
             self._entity_row[table.entity[holes]] = holes
             table.count = new_count
-            table.due = None
+            table.due = table.shared = None
         self._entity_table[ids] = -1
         for slot in np.unique(slots):
             for group in self._table_list[slot].effects:
@@ -362,22 +365,73 @@ class World(LayerControl, AttachmentControl):
 
         >>> world.set_update_rate_by_distance(camera_eye, distances=[15, 40], every=[1, 2, 4])  # doctest: +SKIP
         """
+        for ids, values in self._by_distance(eye, distances, every, "every", model):
+            self.set_update_rate(ids, values)
+
+    def _by_distance(self, eye, distances, values, what, model):
+        """``(ids, value per id)`` per table: ``values[k]`` for characters closer to ``eye`` than
+        ``distances[k]`` (ascending), ``values[-1]`` beyond the last."""
         eye = np.asarray(eye, dtype=np.float64)
         d = np.asarray(distances, dtype=np.float64)
-        rates = np.asarray(every)
+        bands = np.asarray(values)
         if eye.shape != (3,) or not np.all(np.isfinite(eye)):
             raise ApiError(f"eye: expected a finite point (x, y, z), got {eye.tolist()}")
         if d.ndim != 1 or not np.all(np.isfinite(d)) or np.any(np.diff(d) <= 0):
             raise ApiError(f"distances: expected finite distances in ascending order, got {np.ravel(d).tolist()}")
-        if rates.ndim != 1 or len(rates) != len(d) + 1:
-            raise ApiError(f"every: expected {len(d) + 1} rates (one more than distances), "
-                           f"got {np.ravel(rates).tolist()}")
-        tables = self._table_list if model is None else [self.table(model)]
-        for table in tables:
+        if bands.ndim != 1 or len(bands) != len(d) + 1:
+            raise ApiError(f"{what}: expected {len(d) + 1} values (one more than distances), "
+                           f"got {np.ravel(bands).tolist()}")
+        out = []
+        for table in self._table_list if model is None else [self.table(model)]:
             n = table.count
             if n:
                 far = np.linalg.norm(table.columns["placement"][:n, :3, 3] - eye, axis=1)
-                self.set_update_rate(table.entity[:n], rates[np.searchsorted(d, far, side="right")])
+                out.append((table.entity[:n], bands[np.searchsorted(d, far, side="right")]))
+        return out
+
+    def set_pose_sharing(self, ids, step) -> None:
+        """Let characters share poses (animation sharing, e.g. for a crowd far away): ``step`` is a
+        time quantum in seconds (> 0, at most 60), one or one per id; 0 turns sharing off.
+
+        Each frame a sharing character's clips are sampled at their times rounded to a multiple
+        of its step, and characters whose layers are then equal (the same clips at the same
+        rounded times, weights, blend modes, masks and references, and the same step) are sampled
+        and blended once: the first of them, the others take its blended local pose. Effects,
+        forward kinematics and skinning stay per character, so characters sharing a pose still
+        differ by their effects and placements. The rounding shifts a pose by at most half a step
+        in time (the pre-effects see the rounded phase); a character's per-layer sampled poses
+        are written only when it is the one sampled. With every character at 0 (the default)
+        results are exactly those of a world that never used this. See :mod:`systems.pose_sharing`.
+        """
+        ids = self._check_ids(ids)
+        raw = np.asarray(step)
+        if raw.dtype == bool or raw.dtype.kind not in "iuf" or not np.all(np.isfinite(raw)):
+            raise ApiError(f"step: expected a time step in seconds (0 to 60), got {step!r}")
+        if raw.ndim > 1 or (raw.ndim == 1 and raw.shape != ids.shape):
+            raise ApiError(f"step: expected one number or one per id ({len(ids)}), got shape {raw.shape}")
+        values = np.broadcast_to(raw, ids.shape).astype(np.float64)
+        if np.any(values < 0) or np.any(values > 60):
+            raise ApiError(f"step: expected time steps in seconds from 0 (not shared) to 60, got {step!r}")
+        for slot in np.unique(self._entity_table[ids]):
+            sel = self._entity_table[ids] == slot
+            table = self._table_list[int(slot)]
+            table.columns["share_step"][self._entity_row[ids[sel]]] = values[sel]
+            table.pose_sharing = bool(np.any(table.columns["share_step"][: table.count] > 0))
+            table.shared = None
+
+    def set_pose_sharing_by_distance(self, eye, distances, step, model: Model | None = None) -> None:
+        """Pose-sharing steps by distance from ``eye``, as :meth:`set_update_rate_by_distance` sets
+        rates: ``step[k]`` seconds closer than ``distances[k]``, ``step[-1]`` beyond the last (0: not shared).
+
+        >>> world.set_pose_sharing_by_distance(camera_eye, distances=[15, 40], step=[0, 0.05, 0.1])  # doctest: +SKIP
+        """
+        for ids, values in self._by_distance(eye, distances, step, "step", model):
+            self.set_pose_sharing(ids, values)
+
+    def pose_sharing_counts(self, model: Model) -> tuple:
+        """``(characters posed, poses sampled and blended)`` for ``model`` in the last frame: the
+        second is smaller by the characters that took a shared pose (:meth:`set_pose_sharing`)."""
+        return shared_count(self.table(model))
 
     # -- reads -------------------------------------------------------------------------------
     def _column(self, model, name):

@@ -8,7 +8,8 @@ from numba import njit, prange
 
 from ._quat import JIT, slerp_into
 from .columns import live
-from .update_rate import due_rows, row_count, row_of
+from .pose_sharing import pose_rows
+from .update_rate import row_count, row_of
 
 #: Blend modes of a layer (values of the ``layer_blend`` column).
 BLEND, OVERRIDE, ADDITIVE = 0, 1, 2
@@ -39,12 +40,15 @@ def blend_layers(table, dt: float = 0.0) -> None:
 
     Example: walk (blend, 1.0) + run (blend, 1.0) is a 50/50 mix; adding a wave (override, 1.0,
     mask = right arm) makes the arm wave exactly while everything else keeps walking and running.
+
+    Only the rows due this frame are blended, less those that take a shared pose
+    (:func:`systems.pose_sharing.pose_rows`).
     """
     cols = live(table, "blend_layers", "layer_clip", "layer_weight", "layer_blend", "layer_mask",
                 "layer_reference", "layer_translation", "layer_rotation", "layer_scale", "local_translation",
                 "local_rotation", "local_scale")
     rt = table.runtime
-    _blend(due_rows(table), *cols[:8], rt.masks, rt.reference_translation, rt.reference_rotation, rt.reference_scale,
+    _blend(pose_rows(table), *cols[:8], rt.masks, rt.reference_translation, rt.reference_rotation, rt.reference_scale,
            rt.rest_translation, rt.rest_rotation, rt.rest_scale, REST_THRESHOLD, *cols[8:])
 
 

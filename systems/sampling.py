@@ -9,7 +9,8 @@ from numba import njit, prange
 
 from ._quat import JIT, slerp
 from .columns import live
-from .update_rate import ALL_ROWS, due_rows, row_count, row_of
+from .pose_sharing import pose_rows
+from .update_rate import ALL_ROWS, row_count, row_of
 
 _STEP, _LINEAR, _CUBIC = 0, 1, 2
 
@@ -22,12 +23,13 @@ def sample_clips(table, dt: float = 0.0) -> None:
     value); channels the clip does not animate get the skeleton's rest value. LINEAR rotations
     use slerp along the shorter arc, CUBICSPLINE uses glTF's Hermite form (rotations
     renormalised), STEP holds the earlier key. Layers without a clip are left untouched.
-    Only the rows due this frame (:func:`systems.update_rate.due_rows`) are sampled.
+    Only the rows due this frame (:func:`systems.update_rate.due_rows`) are sampled, less those
+    that take a shared pose (:func:`systems.pose_sharing.pose_rows`).
     """
     clip, time, out_t, out_r, out_s = live(table, "sample_clips", "layer_clip", "layer_sample_time",
                                            "layer_translation", "layer_rotation", "layer_scale")
     rt = table.runtime
-    _sample(due_rows(table), clip, time, rt.track_key_start, rt.track_key_count, rt.track_value_start,
+    _sample(pose_rows(table), clip, time, rt.track_key_start, rt.track_key_count, rt.track_value_start,
             rt.track_interp, rt.times, rt.values, rt.rest_translation, rt.rest_rotation, rt.rest_scale,
             out_t, out_r, out_s)
 

@@ -9,9 +9,9 @@ from tests.synth import random_model
 
 
 def test_frame_order():
-    assert [name for name, _ in FRAME] == ["schedule_updates", "advance_clocks", "sample_clips", "blend_layers",
-                                           "apply_pre_effects", "local_to_model", "apply_post_effects",
-                                           "move_held_poses", "skin_meshes"]
+    assert [name for name, _ in FRAME] == ["schedule_updates", "advance_clocks", "share_poses", "sample_clips",
+                                           "blend_layers", "copy_shared_poses", "apply_pre_effects", "local_to_model",
+                                           "apply_post_effects", "move_held_poses", "skin_meshes"]
 
 
 @pytest.mark.parametrize("name, stage", FRAME)
@@ -29,8 +29,11 @@ def test_stages_reject_a_broken_column(name, stage):
     world = World()
     ids = world.spawn(model, 3, clip="c0")
     world.set_update_rate(ids, [1, 2, 2])  # a held row, so that the update-rate stages run too
+    world.set_pose_sharing(ids, 0.5)  # and the pose-sharing ones
     table = world.table(model)
     FRAME[0][1](table, 0.0)  # schedule_updates: row 1 held this frame
+    dict(FRAME)["share_poses"](table, 0.0)  # rows 0 and 2 share a pose: copy_shared_poses has work
+    assert len(table.shared[2]) == 1
     table.columns["placement"][1, 0, 3] = 1.0  # and moved: move_held_poses has work
     rejected = 0
     for column in list(table.columns):
@@ -43,7 +46,8 @@ def test_stages_reject_a_broken_column(name, stage):
             rejected += 1
         finally:
             table.columns[column] = saved
-    assert rejected >= (2 if name == "schedule_updates" else 4)  # the columns each stage reads and writes
+    # the columns each stage reads and writes
+    assert rejected >= {"schedule_updates": 2, "copy_shared_poses": 3}.get(name, 4)
     stage(table, 0.0)
 
 
