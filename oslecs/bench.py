@@ -8,7 +8,9 @@ stage (:mod:`oslecs.bench_reference`, up to ``--before-max`` characters), for a 
 the same counts one model per world, the same crowd at reduced update rates (a quarter of the
 characters posed every frame, a quarter every 2nd, half every 4th: half the posing work; standing,
 and walking so that every held character is moved every frame; up to ``--reduced-max``
-characters, :mod:`systems.update_rate`), and write-only fills of each size's skinned output, with
+characters, :mod:`systems.update_rate`), the same crowd sharing poses (every character, at a
+step of one frame; up to ``--shared-max`` characters, :mod:`systems.pose_sharing`), and
+write-only fills of each size's skinned output, with
 ordinary and with non-temporal stores (the bandwidth the skinning stage is compared with). A
 STREAM-style copy/fill runs at the start and the end; the naive numpy pipeline runs up to
 ``--naive-max`` characters. Writes JSON, Markdown tables and a scaling plot (matplotlib,
@@ -63,6 +65,8 @@ def add_arguments(p) -> None:
                    help="run the naive numpy pipeline up to this crowd size (default: %(default)s)")
     p.add_argument("--reduced-max", type=int, default=10000, metavar="N",
                    help="also run the crowd at reduced update rates up to this crowd size (default: %(default)s)")
+    p.add_argument("--shared-max", type=int, default=10000, metavar="N",
+                   help="also run the crowd sharing poses up to this crowd size (default: %(default)s)")
     p.add_argument("--quick", action="store_true",
                    help="a smoke run: sizes 1 10, 2 frames, the ozz workload (or --model), small bandwidth test")
     p.add_argument("--out", default=None,
@@ -164,6 +168,12 @@ def _reduce_rates(world, tables) -> None:
             world.set_update_rate(t.entity[:n], np.asarray(REDUCED_RATES)[quarter])
 
 
+def _share_poses(world, tables, step) -> None:
+    for t in tables:
+        if t.count:
+            world.set_pose_sharing(t.entity[: t.count], step)
+
+
 def _walk(table, dt):
     """Move every character (the harness's walking crowd): 1 m/s along x."""
     table.columns["placement"][: table.count, 0, 3] += np.float32(dt)
@@ -217,8 +227,9 @@ def _measure(builds, frames, warmup, dt, settle=1) -> list:
 
 
 def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, before_max=1000,
-                   naive_max=100, naive_frames=2, reduced_max=10000) -> dict:
+                   naive_max=100, naive_frames=2, reduced_max=10000, shared_max=10000) -> dict:
     """Per-size medians of ``workload`` (see the module docstring); a JSON-ready dict."""
+    from systems.pose_sharing import shared_count
     from systems.schedule import FRAME
 
     from .bench_reference import skin_before
@@ -227,7 +238,7 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
     # Every size's worlds are built first and their frames interleaved (a settling and a timed
     # frame of each build in turn), so the per-character costs of different sizes see the same machine.
     sizes = list(dict.fromkeys(sizes))  # each size once: it labels its builds
-    builds, worlds = [], {}
+    builds, worlds, shared_tables = [], {}, {}
     need = 0
     for n in sizes:
         world, tables = build_world(workload, n, seed)
@@ -244,6 +255,11 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
                 w4, t4 = build_world(workload, n, seed)
                 _reduce_rates(w4, t4)
                 builds.append((f"{n}:{label}", w4, t4, stages))
+        if 1 <= n <= shared_max:
+            w5, t5 = build_world(workload, n, seed)
+            _share_poses(w5, t5, dt)
+            shared_tables[n] = t5
+            builds.append((f"{n}:shared", w5, t5, FRAME))
         if len(workload.groups) > 1:  # the same counts of each model, one model per world
             for g, count in zip(workload.groups, split(n, workload.groups)):
                 w3, t3 = build_world(Workload(g.model.name, "", [g]), count, seed)
@@ -294,6 +310,12 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
                 row["reduced_rate"][label] = {"stages_ms": r["stages_ms"], "total_ms": r["total_ms"],
                                               "over_full_rate": r["total_ms"] / after["total_ms"]
                                               if after["total_ms"] > 0 else None}
+        if "shared" in timed:
+            r = timed["shared"]
+            counts = [shared_count(t) for t in shared_tables[n]]
+            row["pose_sharing"] = {"step_s": dt, "characters": n, "poses": int(sum(c[1] for c in counts)),
+                                   "stages_ms": r["stages_ms"], "total_ms": r["total_ms"],
+                                   "over_full_rate": r["total_ms"] / after["total_ms"] if after["total_ms"] > 0 else None}
         alone = {k.split(":", 1)[1]: v for k, v in timed.items() if k.startswith("alone:")}
         if alone:
             # the same statistic on both sides: the median over frames of the alone worlds' sum
@@ -307,7 +329,7 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
             row["naive"]["ratio"] = (row["naive"]["per_character_us"] / row["per_character_us"]
                                      if row["per_character_us"] > 0 else None)
         results.append(row)
-    del worlds, fill
+    del worlds, shared_tables, fill
     return {"name": workload.name, "description": workload.description,
             "models": [{"name": g.model.name, "joints": g.model.skeleton.num_joints,
                         "palette": len(g.model.mesh.palette_joints), "vertices": g.model.mesh.num_vertices,
@@ -351,7 +373,7 @@ def _naive(workload, n, seed, dt, frames) -> dict:
 
 
 def bench(workloads, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, before_max=1000, naive_max=100,
-          naive_frames=2, stream_mb=256, reduced_max=10000) -> dict:
+          naive_frames=2, stream_mb=256, reduced_max=10000, shared_max=10000) -> dict:
     """The whole report: machine, bandwidth (start and end), every workload at every size."""
     report = {"benchmark": "pipeline", "frames": frames, "warmup": warmup, "dt": dt,
               "load_average_start": _load(), "bandwidth_start": stream(stream_mb)}
@@ -359,7 +381,8 @@ def bench(workloads, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, before_ma
     for w in workloads:
         start = _cpu_times()
         result = bench_workload(w, sizes, frames=frames, warmup=warmup, dt=dt, seed=seed, before_max=before_max,
-                                naive_max=naive_max, naive_frames=naive_frames, reduced_max=reduced_max)
+                                naive_max=naive_max, naive_frames=naive_frames, reduced_max=reduced_max,
+                                shared_max=shared_max)
         result["cpu_steal_fraction"] = steal_fraction(start, _cpu_times())
         report["workloads"].append(result)
     report["bandwidth_end"] = stream(stream_mb)
@@ -462,7 +485,7 @@ def format_table(report: dict) -> str:
         short = [s.replace("apply_", "").replace("_effects", "").replace("_clips", "").replace("_layers", "")
                  .replace("advance_", "").replace("_meshes", "") for s in stage_names]
         head = ["N"] + short + ["total ms", "us/char", "Mvert/s", "before ms", "speedup", "naive x", "reduced ms (x)",
-                                "walking ms (x)"]
+                                "walking ms (x)", "shared ms (x)"]
         rows = [head]
         for r in w["results"]:
             b = r.get("before")
@@ -472,7 +495,8 @@ def format_table(report: dict) -> str:
                            f"{vps / 1e6:.0f}" if vps else "-", f"{b['total_ms']:.3f}" if b else "-",
                            f"{r['speedup']:.2f}" if b and r.get("speedup") else "-",
                            f"{r['naive']['ratio']:.0f}" if r.get("naive") and r["naive"]["ratio"] else "-"]
-                        + [_reduced_cell(r, label) for label in ("reduced", "reduced_walking")])
+                        + [_reduced_cell(r, label) for label in ("reduced", "reduced_walking")]
+                        + [_reduced_cell({"reduced_rate": {"shared": r.get("pose_sharing")}}, "shared")])
         widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
         steal = w.get("cpu_steal_fraction")
         lines.append(f"{w['name']}: {w['description']}; median ms per frame over {report['frames']} frames"
@@ -722,7 +746,7 @@ def run_from_args(args) -> int:
     chosen = workloads(names, model=model, clips=args.clips, seed=args.seed)
     report = bench(chosen, sizes, frames=frames, warmup=warmup, seed=args.seed, before_max=args.before_max,
                    naive_max=min(args.naive_max, 1) if quick else args.naive_max, naive_frames=1 if quick else 2,
-                   stream_mb=16 if quick else 256, reduced_max=args.reduced_max)
+                   stream_mb=16 if quick else 256, reduced_max=args.reduced_max, shared_max=args.shared_max)
     report["command"] = " ".join(["oslecs", *sys.argv[1:]]) if sys.argv and "bench" in sys.argv else None
     print(format_table(report))
     out = Path(args.out or "benchmarks/results/pipeline.json")

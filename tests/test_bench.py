@@ -12,8 +12,8 @@ from oslecs.cli import main
 from tests.shared import asset
 from tests.synth import random_model
 
-STAGES = {"schedule_updates", "advance_clocks", "sample_clips", "blend_layers", "apply_pre_effects",
-          "local_to_model", "apply_post_effects", "move_held_poses", "skin_meshes"}
+STAGES = {"schedule_updates", "advance_clocks", "share_poses", "sample_clips", "blend_layers", "copy_shared_poses",
+          "apply_pre_effects", "local_to_model", "apply_post_effects", "move_held_poses", "skin_meshes"}
 
 
 def test_bench_pipeline_report_shape():
@@ -35,6 +35,14 @@ def test_bench_pipeline_report_shape():
     for label in ("reduced", "reduced_walking"):
         assert set(red[label]["stages_ms"]) == STAGES and red[label]["over_full_rate"] > 0
     assert "walking ms (x)" in format_table(report)
+    shared = w["results"][2]["pose_sharing"]  # every character sharing, at a step of one frame
+    assert set(shared["stages_ms"]) == STAGES and shared["over_full_rate"] > 0
+    assert shared["characters"] == 5 and 1 <= shared["poses"] <= 5 and "pose_sharing" not in w["results"][0]
+    assert "shared ms (x)" in format_table(report)
+    from oslecs.bench_report import markdown
+
+    md = markdown(report)
+    assert "### pose sharing" in md and "### reduced update rates" in md and "### targets" in md
     steal = w["cpu_steal_fraction"]
     assert steal is None or 0 <= steal <= 1
 
