@@ -335,9 +335,12 @@ def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=Fal
                     run.fire_actions(now)
                     if f:
                         run.travel(dt)
-                    if max(detail["update_every"]) > 1:
+                    if max(detail["update_every"]) > 1 or max(detail["share_step"]) > 0:
                         eye = camera_at(run, now, width / height).position
-                        run.world.set_update_rate_by_distance(eye, detail["distances"], detail["update_every"])
+                        if max(detail["update_every"]) > 1:
+                            run.world.set_update_rate_by_distance(eye, detail["distances"], detail["update_every"])
+                        if max(detail["share_step"]) > 0:
+                            run.world.set_pose_sharing_by_distance(eye, detail["distances"], detail["share_step"])
                     run.world.step(dt if f else 0.0)
                     t1 = _time.perf_counter()
                     if f < rng.start:

@@ -356,12 +356,17 @@ OUTPUT = Table({
 }, doc="What is rendered and where it goes.")
 
 def _detail_extra(out, path, problems):
-    d, every = out.get("distances") or [], out.get("update_every") or []
+    d = out.get("distances") or []
     if any(b <= a for a, b in zip(d, d[1:])):
         problems.append(Problem(f"{path}.distances", f"expected distances in ascending order, got {show(d)}"))
-    if len(every) != len(d) + 1:
-        problems.append(Problem(f"{path}.update_every", f"expected {len(d) + 1} rates (one more than distances, "
-                                                        f"nearest band first), got {show(every)}"))
+    for key, what, empty in (("update_every", "rates", [1]), ("share_step", "steps", [0.0])):
+        values = out.get(key) or empty
+        if len(values) == 1:  # one value: every band
+            values = values * (len(d) + 1)
+        elif len(values) != len(d) + 1:
+            problems.append(Problem(f"{path}.{key}", f"expected {len(d) + 1} {what} (one more than distances, "
+                                                     f"nearest band first) or one for every band, got {show(values)}"))
+        out[key] = values
 
 
 LEVEL_OF_DETAIL = Table({
@@ -369,10 +374,16 @@ LEVEL_OF_DETAIL = Table({
                          unit="m", example="[15, 40]"),
     "update_every": list_of(number(integer=True, low=1), default=[1],
                             doc="frames between two poses of a character in each band, the nearest band first "
-                                "(one more entry than distances)", example="[1, 2, 4]"),
-}, doc="Update-rate optimisation (oslecs.World.set_update_rate_by_distance): characters farther from the camera "
-       "are posed less often and hold their pose in between, carried along with their placement; their clocks "
-       "keep running. Measured from the camera eye every frame; the default poses everyone every frame.",
+                                "(one more entry than distances, or one for every band)", example="[1, 2, 4]"),
+    "share_step": list_of(number(low=0, high=60), default=[],
+                          doc="pose sharing in each band, the nearest first (one more entry than distances, or "
+                              "one for every band): characters playing the same clips at the same times rounded "
+                              "to this step share one sampled and blended pose; 0: each its own. Empty: no sharing",
+                          unit="s", example="[0, 0.05, 0.1]"),
+}, doc="Level of detail by distance from the camera eye, measured every frame. Update-rate optimisation "
+       "(oslecs.World.set_update_rate_by_distance): characters farther away are posed less often and hold their "
+       "pose in between, carried along with their placement; their clocks keep running. Pose sharing "
+       "(oslecs.World.set_pose_sharing_by_distance). The defaults pose everyone every frame, each with its own pose.",
     extra=_detail_extra)
 
 SCENE = Table({

@@ -137,6 +137,32 @@ def test_level_of_detail_poses_far_characters_less_often(tmp_path, monkeypatch, 
     assert 0 < held and any((r == 3).any() for _, r, _ in seen) and any((r == near).any() for _, r, _ in seen)
 
 
+def test_level_of_detail_shares_far_characters_poses(tmp_path, monkeypatch):
+    """[level_of_detail] share_step: pose-sharing steps by distance from the camera eye, every frame."""
+    from oslecs import render
+
+    seen = []
+    original = render.Renderer.render
+
+    def record(self, world, camera, lights=None):
+        (model,) = world.models
+        table = world.table(model)
+        far = np.linalg.norm(table.columns["placement"][: table.count, :3, 3] - np.asarray(camera.position), axis=1)
+        seen.append((far, table.columns["share_step"][: table.count].copy(), world.pose_sharing_counts(model)))
+        return original(self, world, camera, lights)
+
+    monkeypatch.setattr(render.Renderer, "render", record)
+    bands = "distances = [6.2]\nshare_step = [0, 0.5]"
+    text = SMALL.replace("count = 4", "count = 8").replace("\n[output]", f"\n[level_of_detail]\n{bands}\n\n[output]")
+    assert main(["run", str(scene(tmp_path, text)), "--out", str(tmp_path / "lod"), "--quiet"]) == 0
+    shared = 0
+    for far, steps, (posed, poses) in seen[1:]:
+        assert np.array_equal(steps, np.where(far < 6.2, 0.0, 0.5))
+        assert posed == 8 and poses >= int((steps == 0).sum())
+        shared += posed - poses
+    assert shared > 0 and any((s == 0).any() and (s > 0).any() for _, s, _ in seen)
+
+
 def test_user_errors_exit_2_in_one_line(tmp_path, capsys):
     bad = scene(tmp_path, SMALL.replace('clip = "walk"', 'clip = "wlak"'), name="bad.toml")
     assert main(["run", str(bad), "--quiet"]) == 2

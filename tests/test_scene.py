@@ -107,6 +107,10 @@ def test_level_of_detail_errors(tmp_path):
     assert "level_of_detail.update_every[1]: expected an integer >= 1, got 0" in report
     report = problems(tmp_path, FOX + "\n[level_of_detail]\ndistances = [10]\nupdate_every = [1, 2, 4]\n").report()
     assert "level_of_detail.update_every: expected 2 rates (one more than distances" in report
+    report = problems(tmp_path, FOX + "\n[level_of_detail]\ndistances = [10]\nshare_step = [0.1, 0.2, 0.3]\n").report()
+    assert "level_of_detail.share_step: expected 2 steps (one more than distances" in report
+    report = problems(tmp_path, FOX + "\n[level_of_detail]\nshare_step = [-1]\n").report()
+    assert "level_of_detail.share_step[0]: expected a number between 0 and 60, got -1" in report
     assert "(line" in report
 
 
