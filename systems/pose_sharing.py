@@ -79,7 +79,8 @@ def copy_shared_poses(table, dt: float = 0.0) -> None:
     if shared is None or shared[0] != table.count or len(shared[2]) == 0:
         return
     lt, lr, ls = live(table, "copy_shared_poses", "local_translation", "local_rotation", "local_scale")
-    _copy(shared[2], shared[3], lt, lr, ls)
+    n = lt.shape[0]
+    _copy(shared[2], shared[3], lt.reshape(n, -1), lr.reshape(n, -1), ls.reshape(n, -1))
 
 
 def _slots(m: int) -> int:
@@ -167,13 +168,11 @@ def _group(due, step, clip, time, weight, blend, mask, reference, durations, slo
 
 @njit(parallel=True, **JIT)
 def _copy(followers, leaders, lt, lr, ls):
-    joints = lt.shape[1]
+    # rows flattened to (n, J * 3 | 4 | 3): contiguous copies the compiler vectorises
     for k in prange(followers.shape[0]):
         i, j = followers[k], leaders[k]
-        for b in range(joints):
-            for d in range(3):
-                lt[i, b, d] = lt[j, b, d]
-                ls[i, b, d] = ls[j, b, d]
-            for d in range(4):
-                lr[i, b, d] = lr[j, b, d]
-
+        for e in range(lt.shape[1]):
+            lt[i, e] = lt[j, e]
+            ls[i, e] = ls[j, e]
+        for e in range(lr.shape[1]):
+            lr[i, e] = lr[j, e]

@@ -114,6 +114,13 @@ def test_level_of_detail_errors(tmp_path):
     assert "(line" in report
 
 
+def test_level_of_detail_one_value_is_every_band(tmp_path):
+    asset("gltf/khronos/Fox.glb")
+    text = FOX + "\n[level_of_detail]\ndistances = [10, 20]\nupdate_every = [2]\n"
+    detail = read_scene(write(tmp_path, text), assets=ASSETS).data["level_of_detail"]
+    assert detail["update_every"] == [2, 2, 2] and detail["share_step"] == [0.0, 0.0, 0.0]
+
+
 def test_distribution_errors(tmp_path):
     err = problems(tmp_path, FOX.replace("clip = [0.8, 1.2]", "clipp = [0.8, 1.2]")
                    .replace("time = {uniform = [0, 1]}", "time = {uniform = [1, 0]}"))
