@@ -1,16 +1,16 @@
 """Pose sharing: characters that play the same clips at the same quantised times share one pose.
 
-A row's ``share_step`` (seconds; 0, the default, means it is never shared) turns it on. Stage 1b
-(:func:`share_poses`) rounds each sharing row's layer sample times to a multiple of its step
-(at most the clip's duration) and groups the due sharing rows whose blend inputs are then equal:
-the same step, and per layer that counts in the blend (a clip and a weight above 0) the same
-clip, quantised sample time, weight, blend mode, mask and additive reference. The first row of each group (its
-leader) is sampled and blended; the others (followers) are not (:func:`pose_rows`), and
-:func:`copy_shared_poses` (stage 3a) gives them the leader's blended local pose. From there on
-every row is its own: pre-effects, forward kinematics, post-effects and skinning run per row, so
-characters sharing a pose still differ by their effects and placements. As Unreal's animation
-sharing, this trades exactness (a pose up to half a step away in time) for the sampling and
-blending work of the followers.
+A row's ``share_step`` (seconds; 0, the default and a new row's value, means it is never shared)
+turns it on. Stage 1b (:func:`share_poses`) rounds each sharing row's layer sample times to a
+multiple of its step (at most the clip's duration) and groups the due sharing rows whose blend
+inputs are then equal: the same step, and per layer that counts in the blend (a clip and a
+weight above 0) the same clip, quantised sample time, weight, blend mode, mask and additive
+reference. The first row of each group (its leader) is sampled and blended; the others
+(followers) are not (:func:`pose_rows`), and :func:`copy_shared_poses` (stage 3a) gives them
+the leader's blended local pose. From there on every row is its own: pre-effects, forward
+kinematics, post-effects and skinning run per row, so characters sharing a pose still differ by
+their effects and placements. As Unreal's animation sharing, this trades exactness (a pose up to
+half a step away in time) for the sampling and blending work of the followers.
 
 Only the blended local pose is copied: a follower's per-layer sampled poses
 (``layer_translation`` ...) are not written. The quantised sample times are what the clips are
