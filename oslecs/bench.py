@@ -13,8 +13,10 @@ step of one frame; up to ``--shared-max`` characters, :mod:`systems.pose_sharing
 write-only fills of each size's skinned output, with
 ordinary and with non-temporal stores (the bandwidth the skinning stage is compared with). A
 STREAM-style copy/fill runs at the start and the end; the naive numpy pipeline runs up to
-``--naive-max`` characters. Writes JSON, Markdown tables and a scaling plot (matplotlib,
-imported only then).
+``--naive-max`` characters. A ratio between two builds of a size (reduced rates or pose sharing
+against full rate, the mixed crowd against one model per world) is the median over rounds of the
+ratio of their timed frames in that round. Writes JSON, Markdown tables and a scaling plot
+(matplotlib, imported only then).
 """
 
 from __future__ import annotations
@@ -202,6 +204,16 @@ def _memory(tables) -> dict:
             "removed_skin_matrices_bytes_per_character": before / per, "shared_bytes_per_model": shared / len(tables)}
 
 
+def paired_ratio(frames_a, frames_b):
+    """The median over frames of ``a / b``, frame by frame (the two builds' timed frames of one
+    round are close in time, so a slow change of the machine's speed cancels in each ratio); None
+    without frames or with a zero frame in ``b``."""
+    a, b = np.asarray(frames_a, float), np.asarray(frames_b, float)
+    if a.size == 0 or a.shape != b.shape or np.any(b <= 0):
+        return None
+    return float(np.median(a / b))
+
+
 def _measure(builds, frames, warmup, dt, settle=1) -> list:
     """Interleave frames of every (label, world, tables, stages) in ``builds``; medians in ms.
 
@@ -282,7 +294,7 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
         skin_s = after["stages_ms"]["skin_meshes"] / 1e3
         total_s = after["total_ms"] / 1e3
         row = {"n": n, "stages_ms": after["stages_ms"], "total_ms": after["total_ms"],
-               "per_character_us": after["total_ms"] * 1e3 / max(n, 1),
+               "per_character_us": after["total_ms"] * 1e3 / max(n, 1), "frames_ms": after["frames_ms"],
                "characters_per_second": n / total_s if total_s > 0 else None,
                "skinned_vertices": verts,
                "vertices_per_second": verts / skin_s if skin_s > 0 else None,
@@ -308,22 +320,20 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
             for label in ("reduced", "reduced_walking"):
                 r = timed[label]
                 row["reduced_rate"][label] = {"stages_ms": r["stages_ms"], "total_ms": r["total_ms"],
-                                              "over_full_rate": r["total_ms"] / after["total_ms"]
-                                              if after["total_ms"] > 0 else None}
+                                              "over_full_rate": paired_ratio(r["frames_ms"], after["frames_ms"])}
         if "shared" in timed:
             r = timed["shared"]
             counts = [shared_count(t) for t in shared_tables[n]]
             row["pose_sharing"] = {"step_s": dt, "characters": n, "poses": int(sum(c[1] for c in counts)),
                                    "stages_ms": r["stages_ms"], "total_ms": r["total_ms"],
-                                   "over_full_rate": r["total_ms"] / after["total_ms"] if after["total_ms"] > 0 else None}
+                                   "over_full_rate": paired_ratio(r["frames_ms"], after["frames_ms"])}
         alone = {k.split(":", 1)[1]: v for k, v in timed.items() if k.startswith("alone:")}
         if alone:
-            # the same statistic on both sides: the median over frames of the alone worlds' sum
-            # in that frame (interleaved with the mixed world's frame), not a sum of medians
-            alone_sum = float(np.median(np.sum([v["frames_ms"] for v in alone.values()], axis=0)))
+            # per round of frames, the alone worlds' sum against the mixed world's frame of the round
+            sums = np.sum([v["frames_ms"] for v in alone.values()], axis=0)
             row["alone_total_ms"] = {k: v["total_ms"] for k, v in alone.items()}
-            row["alone_sum_ms"] = alone_sum
-            row["mixed_over_alone"] = after["total_ms"] / alone_sum if alone_sum > 0 else None
+            row["alone_sum_ms"] = float(np.median(sums))
+            row["mixed_over_alone"] = paired_ratio(after["frames_ms"], sums)
         if 1 <= n <= naive_max:
             row["naive"] = _naive(workload, n, seed, dt, naive_frames)
             row["naive"]["ratio"] = (row["naive"]["per_character_us"] / row["per_character_us"]

@@ -47,6 +47,15 @@ def test_bench_pipeline_report_shape():
     assert steal is None or 0 <= steal <= 1
 
 
+def test_paired_ratio_is_the_median_of_frame_by_frame_ratios():
+    from oslecs.bench import paired_ratio
+
+    # the machine twice as slow in the last two rounds: every round's ratio is 2
+    assert paired_ratio([2, 2, 2, 8, 8], [1, 1, 1, 4, 4]) == 2.0
+    assert paired_ratio([1, 4, 4], [1, 1, 4]) == 1.0  # (the ratio of the medians would be 4)
+    assert paired_ratio([], []) is None and paired_ratio([1, 2], [1, 0]) is None and paired_ratio([1], [1, 1]) is None
+
+
 def test_steal_fraction():
     from oslecs.bench import _cpu_times, steal_fraction
 
