@@ -88,8 +88,8 @@ def _shared(report) -> list:
             sh = r.get("pose_sharing")
             if sh:
                 st = sh["stages_ms"]
-                rows.append([w["name"], r["n"], _f(r["total_ms"], 2), _f(sh["total_ms"], 2), _f(sh["over_full_rate"], 2),
-                             f"{sh['poses']:,} ({sh['poses'] / max(sh['characters'], 1):.2f})",
+                rows.append([w["name"], r["n"], _f(r["total_ms"], 2), _f(sh["total_ms"], 2),
+                             _f(sh["over_full_rate"], 2), f"{sh['poses']:,} ({sh['poses'] / max(sh['characters'], 1):.2f})",
                              _f(r["stages_ms"].get("sample_clips", 0) + r["stages_ms"].get("blend_layers", 0), 3),
                              _f(st.get("sample_clips", 0) + st.get("blend_layers", 0), 3),
                              _f(st.get("share_poses"), 3), _f(st.get("copy_shared_poses"), 3)])
@@ -97,8 +97,8 @@ def _shared(report) -> list:
         return []
     step = next((r["pose_sharing"]["step_s"] for w in report["workloads"] for r in w["results"]
                  if r.get("pose_sharing")), None)
-    return ([f"### pose sharing (every character shares, sample times rounded to {_f(step * 1e3, 1)} ms: "
-             "one frame)", ""]
+    return ([(f"### pose sharing (every character shares, sample times rounded to {_f(step * 1e3, 1)} ms: "
+              "one frame)"), ""]
             + _table(["workload", "N", "full ms", "shared ms", "x full", "poses (per character)",
                       "sample + blend ms, full", "sample + blend ms, shared", "share ms", "copy ms"], rows) + [""])
 
@@ -144,7 +144,8 @@ def markdown(report: dict) -> str:
     lines = [head, ""]
     for w in report["workloads"]:
         lines += _workload(w)
-    lines += _mixed(report) + _reduced(report) + _shared(report) + _memory(report) + _bandwidth(report) + _targets(report)
+    lines += _mixed(report) + _reduced(report) + _shared(report)
+    lines += _memory(report) + _bandwidth(report) + _targets(report)
     return "\n".join(lines)
 
 

@@ -21,7 +21,7 @@ def _outputs(world, model):
 def _ozz_pair(n, seed=0):
     """Two identical worlds of the benchmark's ozz-like crowd: two clips blended, a pre- and a post-effect."""
     small = Workload("ozz", "", [Group(ozz_like_model(seed, joints=19, vertices=90), ("walk", "run"), effects=True)])
-    (wa, (ta,)), (wb, (tb,)) = build_world(small, n, seed), build_world(small, n, seed)
+    (wa, (ta,)), (wb, _) = build_world(small, n, seed), build_world(small, n, seed)
     return wa, wb, ta.model
 
 
@@ -198,8 +198,8 @@ def test_many_distinct_poses_are_told_apart():
     table = world.table(model)
     keys = _keys(table)
     posed, poses = world.pose_sharing_counts(model)
-    assert poses == len(set(keys)) > 150
-    _, rows, followers, leaders = table.shared
+    assert posed == n and poses == len(set(keys)) > 150
+    _, _, followers, leaders = table.shared
     assert all(keys[f] == keys[l] for f, l in zip(followers, leaders))
 
 
