@@ -321,11 +321,7 @@ class World(LayerControl, AttachmentControl):
         character on (the default) results are exactly those of a world that never used this.
         """
         ids = self._check_ids(ids)
-        flags = np.broadcast_to(np.asarray(enabled, dtype=bool), ids.shape)
-        for slot in np.unique(self._entity_table[ids]):
-            sel = self._entity_table[ids] == slot
-            table = self._table_list[int(slot)]
-            table.columns["skin_enabled"][self._entity_row[ids[sel]]] = flags[sel]
+        self._set_per_character(ids, "skin_enabled", np.broadcast_to(np.asarray(enabled, dtype=bool), ids.shape))
 
     def set_update_rate(self, ids, every) -> None:
         """Animate characters only every ``every``-th frame (update-rate optimisation, e.g. for far
@@ -341,19 +337,10 @@ class World(LayerControl, AttachmentControl):
         results are exactly those of a world that never used this. See :mod:`systems.update_rate`.
         """
         ids = self._check_ids(ids)
-        raw = np.asarray(every)
-        if raw.dtype == bool or raw.dtype.kind not in "iuf" or not np.all(np.isfinite(raw)):
-            raise ApiError(f"every: expected whole numbers of frames >= 1, got {every!r}")
-        if raw.ndim > 1 or (raw.ndim == 1 and raw.shape != ids.shape):
-            raise ApiError(f"every: expected one number or one per id ({len(ids)}), got shape {raw.shape}")
-        values = np.broadcast_to(raw, ids.shape)
+        values = self._numbers(ids, every, "every", "whole numbers of frames >= 1")
         if np.any(values != np.round(values)) or np.any(values < 1) or np.any(values > 1 << 20):
             raise ApiError(f"every: expected whole numbers of frames from 1 to {1 << 20}, got {every!r}")
-        values = values.astype(np.int32)
-        for slot in np.unique(self._entity_table[ids]):
-            sel = self._entity_table[ids] == slot
-            table = self._table_list[int(slot)]
-            table.columns["update_every"][self._entity_row[ids[sel]]] = values[sel]
+        for table in self._set_per_character(ids, "update_every", values.astype(np.int32)):
             table.reduced_rate = bool(np.any(table.columns["update_every"][: table.count] > 1))
             if not table.reduced_rate:
                 table.columns["update_due"][: table.count] = 1  # every row due from now on
@@ -404,18 +391,10 @@ class World(LayerControl, AttachmentControl):
         results are exactly those of a world that never used this. See :mod:`systems.pose_sharing`.
         """
         ids = self._check_ids(ids)
-        raw = np.asarray(step)
-        if raw.dtype == bool or raw.dtype.kind not in "iuf" or not np.all(np.isfinite(raw)):
-            raise ApiError(f"step: expected a time step in seconds (0 to 60), got {step!r}")
-        if raw.ndim > 1 or (raw.ndim == 1 and raw.shape != ids.shape):
-            raise ApiError(f"step: expected one number or one per id ({len(ids)}), got shape {raw.shape}")
-        values = np.broadcast_to(raw, ids.shape).astype(np.float64)
+        values = self._numbers(ids, step, "step", "a time step in seconds (0 to 60)")
         if np.any(values < 0) or np.any(values > 60):
             raise ApiError(f"step: expected time steps in seconds from 0 (not shared) to 60, got {step!r}")
-        for slot in np.unique(self._entity_table[ids]):
-            sel = self._entity_table[ids] == slot
-            table = self._table_list[int(slot)]
-            table.columns["share_step"][self._entity_row[ids[sel]]] = values[sel]
+        for table in self._set_per_character(ids, "share_step", values):
             table.pose_sharing = bool(np.any(table.columns["share_step"][: table.count] > 0))
             table.shared = None
 
@@ -461,6 +440,26 @@ class World(LayerControl, AttachmentControl):
         return self._column(model, "normals")
 
     # -- helpers -----------------------------------------------------------------------------
+    def _set_per_character(self, ids, column: str, values) -> list:
+        """``column`` of each of the checked ``ids`` := its entry of ``values``; the tables written."""
+        tables = []
+        for slot in np.unique(self._entity_table[ids]):
+            sel = self._entity_table[ids] == slot
+            table = self._table_list[int(slot)]
+            table.columns[column][self._entity_row[ids[sel]]] = values[sel]
+            tables.append(table)
+        return tables
+
+    @staticmethod
+    def _numbers(ids, value, what: str, expect: str) -> np.ndarray:
+        """``value`` (a finite number, or one per id) as ``(len(ids),) float64``; ApiError naming ``what``."""
+        raw = np.asarray(value)
+        if raw.dtype == bool or raw.dtype.kind not in "iuf" or not np.all(np.isfinite(raw)):
+            raise ApiError(f"{what}: expected {expect}, got {value!r}")
+        if raw.ndim > 1 or (raw.ndim == 1 and raw.shape != ids.shape):
+            raise ApiError(f"{what}: expected one number or one per id ({len(ids)}), got shape {raw.shape}")
+        return np.broadcast_to(raw, ids.shape).astype(np.float64)
+
     @staticmethod
     def _clip_id(table: Table, clip) -> int:
         if clip is not None and not isinstance(clip, str):

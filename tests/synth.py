@@ -1,4 +1,4 @@
-"""Random synthetic models for kernel tests (no files needed)."""
+"""Random synthetic models for kernel tests (no files needed), and twin worlds of the benchmark's crowd."""
 
 from __future__ import annotations
 
@@ -75,3 +75,22 @@ def random_model(seed=0, joints=7, vertices=40, influences=4, clips=2, **clip_op
         mesh=random_mesh(rng, sk, vertices, influences),
         clips={f"c{c}": random_clip(rng, f"c{c}", joints, **clip_options) for c in range(clips)},
     )
+
+
+#: What a world's frame produces, per character (the reads compared between twin worlds).
+OUTPUTS = ("joint_world_matrices", "vertices", "normals")
+
+
+def outputs(world, model) -> list:
+    """Copies of ``world``'s :data:`OUTPUTS` for ``model``."""
+    return [getattr(world, name)(model).copy() for name in OUTPUTS]
+
+
+def ozz_pair(n, seed=0):
+    """``(world_a, world_b, model)``: two identical worlds of the benchmark's ozz-like crowd, smaller
+    (19 joints, 90 vertices): two clips blended, a pre- and a post-effect."""
+    from oslecs.bench_workloads import Group, Workload, build_world, ozz_like_model
+
+    small = Workload("ozz", "", [Group(ozz_like_model(seed, joints=19, vertices=90), ("walk", "run"), effects=True)])
+    (wa, (ta,)), (wb, _) = build_world(small, n, seed), build_world(small, n, seed)
+    return wa, wb, ta.model

@@ -5,24 +5,11 @@ import numpy as np
 import pytest
 
 from oslecs import ApiError, World
-from oslecs.bench_workloads import Group, Workload, build_world, ozz_like_model
 from systems.schedule import FRAME
 from systems.skinning import LANES
-from tests.synth import random_model
+from tests.synth import outputs, ozz_pair, random_model
 
-OUTPUTS = ("joint_world_matrices", "vertices", "normals")
 POSE = ("local_translation", "local_rotation", "local_scale")
-
-
-def _outputs(world, model):
-    return [getattr(world, name)(model).copy() for name in OUTPUTS]
-
-
-def _ozz_pair(n, seed=0):
-    """Two identical worlds of the benchmark's ozz-like crowd: two clips blended, a pre- and a post-effect."""
-    small = Workload("ozz", "", [Group(ozz_like_model(seed, joints=19, vertices=90), ("walk", "run"), effects=True)])
-    (wa, (ta,)), (wb, _) = build_world(small, n, seed), build_world(small, n, seed)
-    return wa, wb, ta.model
 
 
 def _step_at_times(world, model, sample_time, dt):
@@ -58,7 +45,7 @@ def _keys(table):
 
 
 def test_sharing_off_is_exactly_the_world_without_it():
-    wa, wb, model = _ozz_pair(2 * LANES + 5)
+    wa, wb, model = ozz_pair(2 * LANES + 5)
     ids = wb.ids(model)
     wb.set_pose_sharing(ids, 0.1)
     wb.set_pose_sharing(ids, 0)  # off again: the stages take their usual rows
@@ -66,7 +53,7 @@ def test_sharing_off_is_exactly_the_world_without_it():
     for _ in range(5):
         wa.step(1 / 30)
         wb.step(1 / 30)
-        for a, b in zip(_outputs(wa, model), _outputs(wb, model)):
+        for a, b in zip(outputs(wa, model), outputs(wb, model)):
             assert np.array_equal(a, b)
         assert wb.pose_sharing_counts(model) == (2 * LANES + 5, 2 * LANES + 5)
 
@@ -76,7 +63,7 @@ def test_a_shared_pose_is_the_exact_pose_at_the_quantised_times(n):
     """With two blended clips, a pre- and a post-effect: every character, leader or follower, is bit
     for bit what the full pipeline gives at its quantised sample times, effects its own."""
     step = 0.5  # coarse, so that the small crowd shares
-    wa, wb, model = _ozz_pair(n, seed=4)
+    wa, wb, model = ozz_pair(n, seed=4)
     wa.set_pose_sharing(wa.ids(model), step)
     ta = wa.table(model)
     shared = 0
@@ -84,7 +71,7 @@ def test_a_shared_pose_is_the_exact_pose_at_the_quantised_times(n):
         wa.step(1 / 30)
         quantised = ta.columns["layer_sample_time"][:n].copy()
         raw = _step_at_times(wb, model, quantised, 1 / 30)  # the clocks of both worlds are the same
-        for a, b in zip(_outputs(wa, model), _outputs(wb, model)):
+        for a, b in zip(outputs(wa, model), outputs(wb, model)):
             assert np.array_equal(a, b)
         posed, poses = wa.pose_sharing_counts(model)
         assert posed == n and poses == len(set(_keys(ta)))
@@ -99,7 +86,7 @@ def test_a_shared_pose_is_the_exact_pose_at_the_quantised_times(n):
 
 
 def test_followers_take_their_leaders_blended_pose_and_keep_their_own_effects():
-    wa, _, model = _ozz_pair(40, seed=2)
+    wa, _, model = ozz_pair(40, seed=2)
     ids = wa.ids(model)
     wa.set_layer(ids, 1, weight=0.0)  # one clip that counts: many characters share at this step
     wa.set_pose_sharing(ids, 0.2)
@@ -139,7 +126,7 @@ def test_only_equal_inputs_share():
 
 def test_sharing_with_update_rates_poses_only_due_characters():
     n = 2 * LANES + 3
-    wa, wb, model = _ozz_pair(n, seed=5)
+    wa, wb, model = ozz_pair(n, seed=5)
     for w in (wa, wb):
         every = np.where(np.arange(n) % 2 == 0, 1, 3)
         w.set_update_rate(w.ids(model), every)
@@ -147,7 +134,7 @@ def test_sharing_with_update_rates_poses_only_due_characters():
     for frame in range(7):
         wa.step(1 / 30)
         _step_at_times(wb, model, wa.table(model).columns["layer_sample_time"][:n], 1 / 30)
-        for a, b in zip(_outputs(wa, model), _outputs(wb, model)):
+        for a, b in zip(outputs(wa, model), outputs(wb, model)):
             assert np.array_equal(a, b)
         due = int(wa.table(model).columns["update_due"][:n].sum())
         posed, poses = wa.pose_sharing_counts(model)

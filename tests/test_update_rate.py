@@ -6,24 +6,10 @@ import numpy as np
 import pytest
 
 from oslecs import ApiError, World
-from oslecs.bench_workloads import Group, Workload, build_world, ozz_like_model
 from oslecs.transforms import compose_trs
 from systems.local_to_model import local_to_model
 from systems.skinning import LANES, skin_meshes
-from tests.synth import random_model
-
-OUTPUTS = ("joint_world_matrices", "vertices", "normals")
-
-
-def _outputs(world, model):
-    return [getattr(world, name)(model).copy() for name in OUTPUTS]
-
-
-def _ozz_pair(n, seed=0):
-    """Two identical worlds of the benchmark's ozz-like crowd: two clips blended, a pre- and a post-effect."""
-    small = Workload("ozz", "", [Group(ozz_like_model(seed, joints=19, vertices=90), ("walk", "run"), effects=True)])
-    (wa, (ta,)), (wb, (tb,)) = build_world(small, n, seed), build_world(small, n, seed)
-    return wa, wb, ta.model
+from tests.synth import outputs, ozz_pair, random_model
 
 
 def _due(frame, ids, every):
@@ -36,7 +22,7 @@ def _turn(angle, x, z):
 
 
 def test_rate_one_is_exactly_the_full_rate_world():
-    wa, wb, model = _ozz_pair(2 * LANES + 5)
+    wa, wb, model = ozz_pair(2 * LANES + 5)
     ids = wb.ids(model)
     wb.set_update_rate(ids, 3)
     wb.set_update_rate(ids, 1)  # back to every frame: the table runs every stage on every row again
@@ -44,7 +30,7 @@ def test_rate_one_is_exactly_the_full_rate_world():
     for _ in range(5):
         wa.step(1 / 30)
         wb.step(1 / 30)
-        for a, b in zip(_outputs(wa, model), _outputs(wb, model)):
+        for a, b in zip(outputs(wa, model), outputs(wb, model)):
             assert np.array_equal(a, b)
 
 
@@ -52,19 +38,19 @@ def test_rate_one_is_exactly_the_full_rate_world():
 def test_posed_frames_match_full_rate_and_held_frames_hold(n):
     """With effects and two blended clips: a character's pose on its own frames is bit for bit the
     full-rate pose (clocks, fades and effect time advance every frame); between them it holds."""
-    wa, wb, model = _ozz_pair(n, seed=3)
+    wa, wb, model = ozz_pair(n, seed=3)
     ids = wb.ids(model)
     every = np.random.default_rng(1).choice([1, 2, 3, 4, 7], size=n)
     every[0] = 2
     wb.set_update_rate(ids, every)
     assert np.array_equal(wb.update_rates(model), every)
-    before = _outputs(wb, model)
+    before = outputs(wb, model)
     held_seen = posed_seen = 0
     for frame in range(15):
         wa.step(1 / 30)
         wb.step(1 / 30)
         due = _due(frame, ids, every)
-        full, now = _outputs(wa, model), _outputs(wb, model)
+        full, now = outputs(wa, model), outputs(wb, model)
         for a, b, old in zip(full, now, before):
             assert np.array_equal(a[due], b[due])
             assert np.array_equal(b[~due], old[~due])
@@ -112,13 +98,13 @@ def test_held_characters_move_with_their_placement():
             w.table(model).columns["placement"][:n] = places  # as the scene runner moves walkers
             w.step(1 / 30)
         due = _due(frame, ids, every)
-        for a, b in zip(_outputs(wa, model), _outputs(wb, model)):
+        for a, b in zip(outputs(wa, model), outputs(wb, model)):
             assert np.array_equal(a[due], b[due])
-        now = _outputs(wb, model)
+        now = outputs(wb, model)
         tb.due = None  # re-pose every row from its (held) local pose at its current placement
         local_to_model(tb)
         skin_meshes(tb)
-        for b, fresh in zip(now, _outputs(wb, model)):
+        for b, fresh in zip(now, outputs(wb, model)):
             assert np.array_equal(b[due], fresh[due])
             scale = max(1.0, float(np.abs(fresh).max()))
             np.testing.assert_allclose(b[~due], fresh[~due], rtol=0, atol=2e-5 * scale)
@@ -152,7 +138,7 @@ def test_held_rows_with_skinning_off_keep_their_mesh_but_move_their_joints():
 
 
 def test_spawn_and_despawn_between_frames_of_reduced_rates():
-    wa, wb, model = _ozz_pair(20, seed=5)
+    wa, wb, model = ozz_pair(20, seed=5)
     every = np.arange(20) % 4 + 1
     wb.set_update_rate(wb.ids(model), every)
     for w in (wa, wb):
@@ -169,7 +155,7 @@ def test_spawn_and_despawn_between_frames_of_reduced_rates():
         wb.step(1 / 30)
         due = tb.columns["update_due"][: tb.count] == 1
         assert (~due).any() and np.all(due[rates == 1])
-        for a, b in zip(_outputs(wa, model), _outputs(wb, model)):
+        for a, b in zip(outputs(wa, model), outputs(wb, model)):
             assert np.array_equal(a[due], b[due])
     assert len(ids) == 22
 
