@@ -86,6 +86,11 @@ def outputs(world, model) -> list:
     return [getattr(world, name)(model).copy() for name in OUTPUTS]
 
 
+def same_outputs(world_a, world_b, model, rows=slice(None)) -> bool:
+    """Whether the two worlds' :data:`OUTPUTS` for ``model`` are bit for bit equal (on ``rows``)."""
+    return all(np.array_equal(a[rows], b[rows]) for a, b in zip(outputs(world_a, model), outputs(world_b, model)))
+
+
 def ozz_pair(n, seed=0):
     """``(world_a, world_b, model)``: two identical worlds of the benchmark's ozz-like crowd, smaller
     (19 joints, 90 vertices): two clips blended, a pre- and a post-effect."""

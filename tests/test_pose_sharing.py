@@ -7,7 +7,7 @@ import pytest
 from oslecs import ApiError, World
 from systems.schedule import FRAME
 from systems.skinning import LANES
-from tests.synth import outputs, ozz_pair, random_model
+from tests.synth import ozz_pair, random_model, same_outputs
 
 POSE = ("local_translation", "local_rotation", "local_scale")
 
@@ -53,8 +53,7 @@ def test_sharing_off_is_exactly_the_world_without_it():
     for _ in range(5):
         wa.step(1 / 30)
         wb.step(1 / 30)
-        for a, b in zip(outputs(wa, model), outputs(wb, model)):
-            assert np.array_equal(a, b)
+        assert same_outputs(wa, wb, model)
         assert wb.pose_sharing_counts(model) == (2 * LANES + 5, 2 * LANES + 5)
 
 
@@ -71,8 +70,7 @@ def test_a_shared_pose_is_the_exact_pose_at_the_quantised_times(n):
         wa.step(1 / 30)
         quantised = ta.columns["layer_sample_time"][:n].copy()
         raw = _step_at_times(wb, model, quantised, 1 / 30)  # the clocks of both worlds are the same
-        for a, b in zip(outputs(wa, model), outputs(wb, model)):
-            assert np.array_equal(a, b)
+        assert same_outputs(wa, wb, model)
         posed, poses = wa.pose_sharing_counts(model)
         assert posed == n and poses == len(set(_keys(ta)))
         shared += posed - poses
@@ -134,8 +132,7 @@ def test_sharing_with_update_rates_poses_only_due_characters():
     for frame in range(7):
         wa.step(1 / 30)
         _step_at_times(wb, model, wa.table(model).columns["layer_sample_time"][:n], 1 / 30)
-        for a, b in zip(outputs(wa, model), outputs(wb, model)):
-            assert np.array_equal(a, b)
+        assert same_outputs(wa, wb, model)
         due = int(wa.table(model).columns["update_due"][:n].sum())
         posed, poses = wa.pose_sharing_counts(model)
         assert posed == due and poses <= due

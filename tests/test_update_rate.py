@@ -9,7 +9,7 @@ from oslecs import ApiError, World
 from oslecs.transforms import compose_trs
 from systems.local_to_model import local_to_model
 from systems.skinning import LANES, skin_meshes
-from tests.synth import outputs, ozz_pair, random_model
+from tests.synth import outputs, ozz_pair, random_model, same_outputs
 
 
 def _due(frame, ids, every):
@@ -30,8 +30,7 @@ def test_rate_one_is_exactly_the_full_rate_world():
     for _ in range(5):
         wa.step(1 / 30)
         wb.step(1 / 30)
-        for a, b in zip(outputs(wa, model), outputs(wb, model)):
-            assert np.array_equal(a, b)
+        assert same_outputs(wa, wb, model)
 
 
 @pytest.mark.parametrize("n", [5, 2 * LANES + 7])
@@ -98,8 +97,7 @@ def test_held_characters_move_with_their_placement():
             w.table(model).columns["placement"][:n] = places  # as the scene runner moves walkers
             w.step(1 / 30)
         due = _due(frame, ids, every)
-        for a, b in zip(outputs(wa, model), outputs(wb, model)):
-            assert np.array_equal(a[due], b[due])
+        assert same_outputs(wa, wb, model, due)
         now = outputs(wb, model)
         tb.due = None  # re-pose every row from its (held) local pose at its current placement
         local_to_model(tb)
@@ -155,8 +153,7 @@ def test_spawn_and_despawn_between_frames_of_reduced_rates():
         wb.step(1 / 30)
         due = tb.columns["update_due"][: tb.count] == 1
         assert (~due).any() and np.all(due[rates == 1])
-        for a, b in zip(outputs(wa, model), outputs(wb, model)):
-            assert np.array_equal(a[due], b[due])
+        assert same_outputs(wa, wb, model, due)
     assert len(ids) == 22
 
 
