@@ -55,28 +55,30 @@ def share_poses(table, dt: float = 0.0) -> None:
     table.shared = (table.count, pose[:npose], followers[:nfollow], leaders[:nfollow])
 
 
+def _current(table):
+    """``table.shared`` when :func:`share_poses` wrote it for the table's present rows, else None."""
+    shared = getattr(table, "shared", None)
+    return shared if shared is not None and shared[0] == table.count else None
+
+
 def pose_rows(table):
     """The rows sampled and blended this frame: the due rows (:func:`systems.update_rate.due_rows`)
     less the followers of shared poses."""
-    shared = getattr(table, "shared", None)
-    if shared is None or shared[0] != table.count or len(shared[2]) == 0:
-        return due_rows(table)
-    return shared[1]
+    shared = _current(table)
+    return due_rows(table) if shared is None or len(shared[2]) == 0 else shared[1]
 
 
 def shared_count(table) -> tuple:
     """``(rows posed, poses sampled)`` in the table's last frame (without sharing: equal)."""
-    shared = getattr(table, "shared", None)
+    shared = _current(table)
     posed = row_count(due_rows(table), table.count)
-    if shared is None or shared[0] != table.count:
-        return posed, posed
-    return posed, len(shared[1])
+    return (posed, posed) if shared is None else (posed, len(shared[1]))
 
 
 def copy_shared_poses(table, dt: float = 0.0) -> None:
     """Stage 3a: ``local_translation/rotation/scale`` of each follower := its leader's."""
-    shared = getattr(table, "shared", None)
-    if shared is None or shared[0] != table.count or len(shared[2]) == 0:
+    shared = _current(table)
+    if shared is None or len(shared[2]) == 0:
         return
     lt, lr, ls = live(table, "copy_shared_poses", "local_translation", "local_rotation", "local_scale")
     n = lt.shape[0]
