@@ -312,6 +312,7 @@ def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=Fal
     path = Path(out or o["path"])
     ground = data["ground"]
     detail = data["level_of_detail"]
+    reduce_rates, share_poses = max(detail["update_every"]) > 1, max(detail["share_step"]) > 0
     lights = _lights(data["lights"])
     t_build = _time.perf_counter()
     run = build(scene, effect_kinds)
@@ -335,11 +336,11 @@ def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=Fal
                     run.fire_actions(now)
                     if f:
                         run.travel(dt)
-                    if max(detail["update_every"]) > 1 or max(detail["share_step"]) > 0:
+                    if reduce_rates or share_poses:
                         eye = camera_at(run, now, width / height).position
-                        if max(detail["update_every"]) > 1:
+                        if reduce_rates:
                             run.world.set_update_rate_by_distance(eye, detail["distances"], detail["update_every"])
-                        if max(detail["share_step"]) > 0:
+                        if share_poses:
                             run.world.set_pose_sharing_by_distance(eye, detail["distances"], detail["share_step"])
                     run.world.step(dt if f else 0.0)
                     t1 = _time.perf_counter()
