@@ -505,8 +505,8 @@ def format_table(report: dict) -> str:
                            f"{vps / 1e6:.0f}" if vps else "-", f"{b['total_ms']:.3f}" if b else "-",
                            f"{r['speedup']:.2f}" if b and r.get("speedup") else "-",
                            f"{r['naive']['ratio']:.0f}" if r.get("naive") and r["naive"]["ratio"] else "-"]
-                        + [_reduced_cell(r, label) for label in ("reduced", "reduced_walking")]
-                        + [_reduced_cell({"reduced_rate": {"shared": r.get("pose_sharing")}}, "shared")])
+                        + [_ratio_cell(r.get("reduced_rate", {}).get(k)) for k in ("reduced", "reduced_walking")]
+                        + [_ratio_cell(r.get("pose_sharing"))])
         widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
         steal = w.get("cpu_steal_fraction")
         lines.append(f"{w['name']}: {w['description']}; median ms per frame over {report['frames']} frames"
@@ -529,8 +529,8 @@ def format_table(report: dict) -> str:
     return "\n".join(lines)
 
 
-def _reduced_cell(row, label) -> str:
-    r = row.get("reduced_rate", {}).get(label)
+def _ratio_cell(r) -> str:
+    """``total ms (x full rate)`` of a reduced-rate or pose-sharing build's result, "-" without one."""
     if not r:
         return "-"
     x = r["over_full_rate"]

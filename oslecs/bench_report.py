@@ -61,42 +61,41 @@ def _mixed(report) -> list:
             + _table(["N", "one world ms", "one model per world, sum ms", "each ms", "ratio"], rows) + [""])
 
 
+def _with(report, key):
+    """``(workload, result, result[key])`` for every result of the report that has ``key``."""
+    return [(w, r, r[key]) for w in report["workloads"] for r in w["results"] if r.get(key)]
+
+
 def _reduced(report) -> list:
     rows = []
-    for w in report["workloads"]:
-        for r in w["results"]:
-            red = r.get("reduced_rate")
-            if red:
-                cells = [w["name"], r["n"], _f(r["total_ms"], 2)]
-                for label in ("reduced", "reduced_walking"):
-                    x = red[label]
-                    cells += [_f(x["total_ms"], 2), _f(x["over_full_rate"], 2)]
-                cells.append(_f(red["reduced_walking"]["stages_ms"].get("move_held_poses"), 3))
-                rows.append(cells)
+    for w, r, red in _with(report, "reduced_rate"):
+        cells = [w["name"], r["n"], _f(r["total_ms"], 2)]
+        for label in ("reduced", "reduced_walking"):
+            x = red[label]
+            cells += [_f(x["total_ms"], 2), _f(x["over_full_rate"], 2)]
+        cells.append(_f(red["reduced_walking"]["stages_ms"].get("move_held_poses"), 3))
+        rows.append(cells)
     if not rows:
         return []
-    return (["### reduced update rates (a quarter of each crowd posed every frame, a quarter every 2nd, half "
-             "every 4th: half the posing work)", ""]
+    return ([("### reduced update rates (a quarter of each crowd posed every frame, a quarter every 2nd, half "
+              "every 4th: half the posing work)"), ""]
             + _table(["workload", "N", "full rate ms", "reduced ms", "x full", "reduced, walking ms", "x full",
                       "moving held poses ms"], rows) + [""])
 
 
 def _shared(report) -> list:
+    found = _with(report, "pose_sharing")
     rows = []
-    for w in report["workloads"]:
-        for r in w["results"]:
-            sh = r.get("pose_sharing")
-            if sh:
-                st = sh["stages_ms"]
-                rows.append([w["name"], r["n"], _f(r["total_ms"], 2), _f(sh["total_ms"], 2),
-                             _f(sh["over_full_rate"], 2), f"{sh['poses']:,} ({sh['poses'] / max(sh['characters'], 1):.2f})",
-                             _f(r["stages_ms"].get("sample_clips", 0) + r["stages_ms"].get("blend_layers", 0), 3),
-                             _f(st.get("sample_clips", 0) + st.get("blend_layers", 0), 3),
-                             _f(st.get("share_poses"), 3), _f(st.get("copy_shared_poses"), 3)])
+    for w, r, sh in found:
+        st = sh["stages_ms"]
+        rows.append([w["name"], r["n"], _f(r["total_ms"], 2), _f(sh["total_ms"], 2), _f(sh["over_full_rate"], 2),
+                     f"{sh['poses']:,} ({sh['poses'] / max(sh['characters'], 1):.2f})",
+                     _f(r["stages_ms"].get("sample_clips", 0) + r["stages_ms"].get("blend_layers", 0), 3),
+                     _f(st.get("sample_clips", 0) + st.get("blend_layers", 0), 3),
+                     _f(st.get("share_poses"), 3), _f(st.get("copy_shared_poses"), 3)])
     if not rows:
         return []
-    step = next((r["pose_sharing"]["step_s"] for w in report["workloads"] for r in w["results"]
-                 if r.get("pose_sharing")), None)
+    step = found[0][2]["step_s"]
     return ([(f"### pose sharing (every character shares, sample times rounded to {_f(step * 1e3, 1)} ms: "
               "one frame)"), ""]
             + _table(["workload", "N", "full ms", "shared ms", "x full", "poses (per character)",
