@@ -54,15 +54,61 @@ def _vector_at(builder, ptr, at):
     return builder.bitcast(builder.gep(ptr, [at]), _F32XW.as_pointer())
 
 
-def _transpose(builder, sptr, start):
-    """The 16 columns of the 16 x 16 matrix at ``sptr + start`` (rows of 16), as vectors."""
-    rows = []
-    for i in range(WIDTH):
-        rows.append(builder.load(_vector_at(builder, sptr, builder.add(start, ir.Constant(_I64, WIDTH * i))), align=4))
-    half = WIDTH // 2
-    for _ in range(_ROUNDS):
-        rows = [builder.shuffle_vector(rows[i], rows[i + half], mask) for i in range(half) for mask in (_LOW, _HIGH)]
-    return rows
+def _transpose(context, builder, sptr, start):
+    """The 16 columns of the 16 x 16 matrix at ``sptr + start`` (rows of 16), as vectors.
+
+    With AVX-512: four rounds of perfect shuffles of whole rows (64 ``vpermt2ps``). Elsewhere the
+    matrix is four 8 x 8 blocks, each transposed with the shuffles AVX2 has in one instruction
+    (see :func:`_transpose8`); the perfect shuffles of 16-float vectors cost several instructions
+    each there (a 16 x 16 transpose took about 500 cycles on a Zen 3 core, with the outputs in L1).
+    """
+    if _has_avx512(context):
+        rows = []
+        for i in range(WIDTH):
+            rows.append(builder.load(_vector_at(builder, sptr, builder.add(start, ir.Constant(_I64, WIDTH * i))),
+                                     align=4))
+        half = WIDTH // 2
+        for _ in range(_ROUNDS):
+            rows = [builder.shuffle_vector(rows[i], rows[i + half], mask) for i in range(half)
+                    for mask in (_LOW, _HIGH)]
+        return rows
+    h = WIDTH // 2
+    halves = [[builder.load(_half_at(builder, sptr, builder.add(start, ir.Constant(_I64, WIDTH * i + h * c))), align=4)
+               for c in range(2)] for i in range(WIDTH)]  # halves[i][c]: row i, columns 8 c .. 8 c + 7
+    top = [_transpose8(builder, [halves[i][c] for i in range(h)]) for c in range(2)]  # rows 0-7
+    bottom = [_transpose8(builder, [halves[h + i][c] for i in range(h)]) for c in range(2)]  # rows 8-15
+    concat = ir.Constant(_MASK, list(range(WIDTH)))
+    return [builder.shuffle_vector(top[j // h][j % h], bottom[j // h][j % h], concat) for j in range(WIDTH)]
+
+
+_F32X8 = ir.VectorType(ir.FloatType(), 8)
+_MASK8 = ir.VectorType(ir.IntType(32), 8)
+# the in-lane interleaves (unpcklps, unpckhps), in-lane pairs (shufps) and the halves (vperm2f128)
+_UNPACK = [ir.Constant(_MASK8, m) for m in ([0, 8, 1, 9, 4, 12, 5, 13], [2, 10, 3, 11, 6, 14, 7, 15])]
+_PAIRS = [ir.Constant(_MASK8, m) for m in ([0, 1, 8, 9, 4, 5, 12, 13], [2, 3, 10, 11, 6, 7, 14, 15])]
+_HALVES = [ir.Constant(_MASK8, m) for m in ([0, 1, 2, 3, 8, 9, 10, 11], [4, 5, 6, 7, 12, 13, 14, 15])]
+
+
+def _half_at(builder, ptr, at):
+    """A pointer to the 8 floats at ``ptr + at``."""
+    return builder.bitcast(builder.gep(ptr, [at]), _F32X8.as_pointer())
+
+
+def _transpose8(builder, x):
+    """The 8 columns of the 8 x 8 matrix whose rows are the 8-float vectors ``x``: 24 shuffles, each
+    one AVX2 instruction (unpck*ps, shufps, vperm2f128)."""
+    # t[2 i + k]: the low (k = 0) or high interleave of rows 2 i and 2 i + 1
+    t = [builder.shuffle_vector(x[2 * i], x[2 * i + 1], m) for i in range(4) for m in _UNPACK]
+    u = {}
+    for g in range(2):  # rows 0-3, rows 4-7
+        for k in range(2):  # from the low / high interleaves
+            a, b = t[4 * g + k], t[4 * g + 2 + k]
+            for m in range(2):
+                u[g, 2 * k + m] = builder.shuffle_vector(a, b, _PAIRS[m])  # columns 2 k + m and 4 + 2 k + m
+    cols = [None] * 8
+    for c in range(4):
+        cols[c], cols[c + 4] = (builder.shuffle_vector(u[0, c], u[1, c], m) for m in _HALVES)
+    return cols
 
 
 def _lane_pointer(builder, dptr, optr, b, at):
@@ -149,7 +195,7 @@ def transpose_stream(typingctx, src, start, dst, offsets, lanes, at, first, carr
     def codegen(context, builder, signature, args):
         src_v, start_v, dst_v, off_v, lanes_v, at_v, first_v, carry_v, carry_at_v, nt_v = args
         a = signature.args
-        cols = _transpose(builder, _data(context, builder, a[0], src_v), start_v)
+        cols = _transpose(context, builder, _data(context, builder, a[0], src_v), start_v)
         dptr, optr = _data(context, builder, a[2], dst_v), _data(context, builder, a[3], off_v)
         cptr = _data(context, builder, a[7], carry_v)
         kept = []
@@ -252,7 +298,7 @@ def transpose16(typingctx, src, start, dst, dst_at):
 
     def codegen(context, builder, signature, args):
         src_v, start_v, dst_v, at_v = args
-        cols = _transpose(builder, _data(context, builder, signature.args[0], src_v), start_v)
+        cols = _transpose(context, builder, _data(context, builder, signature.args[0], src_v), start_v)
         dptr = _data(context, builder, signature.args[2], dst_v)
         for j, col in enumerate(cols):
             builder.store(col, _vector_at(builder, dptr, builder.add(at_v, ir.Constant(_I64, WIDTH * j))), align=4)
@@ -264,7 +310,7 @@ def transpose16(typingctx, src, start, dst, dst_at):
 # Interleaving three vectors x, y, z of 16 into 48 floats x0 y0 z0 x1 ...: output element f is
 # element f // 3 of vector f % 3; in the 64-element concatenation (x, y | z, z) that is
 # f // 3 + 16 * (f % 3) (z taken from the second half: 32 + f // 3).
-_XYZ = [f // 3 + (0, 16, 32)[f % 3] for f in range(3 * WIDTH)]
+_XYZ = [f // 3 + (0, WIDTH, 2 * WIDTH)[f % 3] for f in range(3 * WIDTH)]
 _XYZ_PARTS = [ir.Constant(_MASK, _XYZ[WIDTH * k: WIDTH * (k + 1)]) for k in range(3)]
 _CAT = ir.Constant(ir.VectorType(ir.IntType(32), 2 * WIDTH), list(range(2 * WIDTH)))
 # and the inverse: element h of vector c is element 3 h + c of the 48 floats (three vectors a, b,
