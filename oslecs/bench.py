@@ -96,8 +96,8 @@ def _fill(a, value):
 
 @njit(parallel=True, cache=True, nogil=True)
 def _fill_streaming(a, value):
-    """``a[:] = value`` with non-temporal 64-byte stores where the CPU has AVX-512 (the stores
-    the skinning stage uses for large outputs: they do not read the line first)."""
+    """``a[:] = value`` with non-temporal 64-byte stores on x86 CPUs with AVX2 (the stores the
+    skinning stage uses for large outputs: they do not read the line first)."""
     head = min(((-(address(a) >> 2)) & (WIDTH - 1)), a.shape[0])
     for i in range(head):
         a[i] = value
@@ -117,7 +117,7 @@ def _copy(src, dst):
 
 def stream(megabytes: float = 256, repeats: int = 10) -> dict:
     """STREAM-style bandwidth in GB/s (medians): numba fill (bytes written), the same with
-    non-temporal stores (bytes written; ordinary stores where the CPU has no AVX-512), numba and
+    non-temporal stores (bytes written; ordinary stores on CPUs other than x86 with AVX2), numba and
     numpy copy (bytes read + written, as STREAM counts them; a plain store also reads the line
     first)."""
     n = int(megabytes * 1e6 / 4)

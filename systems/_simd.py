@@ -3,10 +3,10 @@
 numba has no vector types, and LLVM does not turn a strided copy loop into shuffles: copying
 the skinning kernel's staged outputs (lane = character) out to each character's row with scalar
 loads and stores took twice as long as computing them. :func:`transpose_stream` loads 16 rows of
-16 floats, transposes them with four rounds of perfect-shuffle interleaves (64 two-source
-shuffles: one ``vpermt2ps`` each with AVX-512, a few instructions each on AVX2 or NEON; LLVM
+16 floats, transposes them (with AVX-512: four rounds of perfect-shuffle interleaves, 64
+``vpermt2ps``; elsewhere as four 8 x 8 blocks of shuffles AVX2 has as single instructions; LLVM
 lowers the generic vector code to whatever the CPU has) and writes the 16 columns as parts of 16
-output rows, with whole-cache-line non-temporal stores where the CPU has AVX-512 and the caller
+output rows, with whole-cache-line non-temporal stores on x86 CPUs with AVX where the caller
 asks for them (stores that do not first read the line they overwrite: for outputs far larger
 than the caches, written and not read by the frame). Also here: :func:`store_fence` (after
 non-temporal stores), :func:`address` (an array's address, for alignment), :func:`store_line`
@@ -116,14 +116,25 @@ def _lane_pointer(builder, dptr, optr, b, at):
     return builder.gep(dptr, [builder.add(offset, at)])
 
 
-def _has_avx512(context) -> bool:
-    """Whether the code being generated may use AVX-512F (numba's target features, last one wins)."""
+def _features(context) -> dict:
+    """numba's target features for the code being generated, name -> enabled (last one wins)."""
     features = getattr(context.codegen(), "_tm_features", "") or ""
     flags = {}
     for f in features.split(","):
         if len(f) > 1 and f[0] in "+-":
             flags[f[1:]] = f[0] == "+"
-    return flags.get("avx512f", False)
+    return flags
+
+
+def _has_avx512(context) -> bool:
+    """Whether the code being generated may use AVX-512F."""
+    return _features(context).get("avx512f", False)
+
+
+def _has_streams(context) -> bool:
+    """Whether the code being generated stores whole lines non-temporally where asked: x86 CPUs
+    with AVX2 (or AVX-512); elsewhere every store is an ordinary one."""
+    return _features(context).get("avx2", False)
 
 
 def _lane(builder, b, lanes):
@@ -131,35 +142,68 @@ def _lane(builder, b, lanes):
     return builder.if_then(builder.icmp_signed("<", ir.Constant(_I64, b), lanes), likely=True)
 
 
-def _stream_lines(builder, cols, kept, dptr, optr, at, first, lanes):
-    """The AVX-512 part of :func:`transpose_stream`: one aligned line per row, see there."""
+def _stream_lines(builder, cols, kept, dptr, optr, at, first, lanes, avx512):
+    """The non-temporal part of :func:`transpose_stream`: one aligned line per row, see there.
+
+    A row's line is the last ``s`` elements of its previous column and the first ``16 - s`` of
+    this one: with AVX-512 one two-source permute (``vpermt2ps``) with indices ``16 - s + i``.
+    AVX2 has no two-source permute of 16 floats: the four 8-float halves of the two columns are
+    each rotated by ``r = s % 8`` (``vpermps``), and each half of the line is a blend of two of
+    them, which two chosen by ``s >= 8``. (Storing the two columns side by side on the stack and
+    loading the line back from between them made the stage 1.6x slower: loads that straddle two
+    stores wait for them.)
+    """
     i32 = ir.IntType(32)
-    permute = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_F32XW, [_F32XW, _MASK, _F32XW]),
-                                             "llvm.x86.avx512.vpermi2var.ps.512")
+    if avx512:
+        permute = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_F32XW, [_F32XW, _MASK, _F32XW]),
+                                                 "llvm.x86.avx512.vpermi2var.ps.512")
+    else:
+        permute8 = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_F32X8, [_F32X8, _MASK8]),
+                                                  "llvm.x86.avx2.permps")
+        iota8 = ir.Constant(_MASK8, list(range(8)))
     masked_store = cgutils.get_or_insert_function(
         builder.module, ir.FunctionType(ir.VoidType(), [_F32XW, ir.PointerType(), i32, ir.VectorType(ir.IntType(1), WIDTH)]),
         "llvm.masked.store.v16f32.p0")
     nontemporal = builder.module.add_metadata([ir.Constant(i32, _NT)])
-    lines, shifts = [], []
+    lines, offsets, shifts = [], [], []
     for b in range(WIDTH):
         addr = builder.ptrtoint(_lane_pointer(builder, dptr, optr, b, at), _I64)
-        s = builder.trunc(builder.and_(builder.lshr(addr, ir.Constant(_I64, 2)), ir.Constant(_I64, WIDTH - 1)), i32)
+        s = builder.and_(builder.lshr(addr, ir.Constant(_I64, 2)), ir.Constant(_I64, WIDTH - 1))
         lines.append(builder.inttoptr(builder.and_(addr, ir.Constant(_I64, -64)), ir.PointerType()))
-        shifts.append(builder.shuffle_vector(builder.insert_element(ir.Constant(_MASK, ir.Undefined), s, ir.Constant(i32, 0)),
+        offsets.append(s)
+        shifts.append(builder.shuffle_vector(builder.insert_element(ir.Constant(_MASK, ir.Undefined),
+                                                                    builder.trunc(s, i32), ir.Constant(i32, 0)),
                                              ir.Constant(_MASK, ir.Undefined), ir.Constant(_MASK, [0] * WIDTH)))
-    # lane i of a line: element i - s of this column (i >= s), else element 16 - s + i of the previous one
-    take = [builder.sub(ir.Constant(_MASK, [WIDTH + i for i in range(WIDTH)]), shifts[b]) for b in range(WIDTH)]
+
+    def line_of(b, previous):
+        """Lane i: element i - s of column b (i >= s), else element 16 - s + i of ``previous``."""
+        if avx512:
+            take = builder.sub(ir.Constant(_MASK, [WIDTH + i for i in range(WIDTH)]), shifts[b])
+            return builder.call(permute, [previous, take, cols[b]])
+        # the 32 floats previous ++ column as four blocks of 8; line[j] = block (2 - q + h), element
+        # i - r for j = 8 h + i, s = 8 q + r, i >= r; else block (1 - q + h), element i - r + 8
+        r = builder.trunc(builder.and_(offsets[b], ir.Constant(_I64, 7)), i32)
+        r8 = builder.shuffle_vector(builder.insert_element(ir.Constant(_MASK8, ir.Undefined), r, ir.Constant(i32, 0)),
+                                    ir.Constant(_MASK8, ir.Undefined), ir.Constant(_MASK8, [0] * 8))
+        index = builder.and_(builder.sub(iota8, r8), ir.Constant(_MASK8, [7] * 8))
+        rotated = [builder.call(permute8, [builder.shuffle_vector(v, v, ir.Constant(_MASK8, list(range(8 * k, 8 * k + 8)))),
+                                           index]) for v in (previous, cols[b]) for k in range(2)]
+        q = builder.icmp_unsigned(">=", offsets[b], ir.Constant(_I64, 8))
+        x, y, z = (builder.select(q, rotated[k], rotated[k + 1]) for k in range(3))
+        own = builder.icmp_signed(">=", iota8, r8)
+        return builder.shuffle_vector(builder.select(own, y, x), builder.select(own, z, y), _IOTA)
+
     with builder.if_else(first) as (head, later):
         with head:  # the column's first 16 - s elements, in the line that holds element at
             for b in range(WIDTH):
                 with _lane(builder, b, lanes):
-                    line = builder.call(permute, [cols[b], take[b], cols[b]])
+                    line = line_of(b, cols[b])
                     mask = builder.icmp_unsigned(">=", _IOTA, shifts[b])
                     builder.call(masked_store, [line, lines[b], ir.Constant(i32, 4), mask])
         with later:
             for b in range(WIDTH):
                 with _lane(builder, b, lanes):
-                    line = builder.call(permute, [builder.load(kept[b], align=4), take[b], cols[b]])
+                    line = line_of(b, builder.load(kept[b], align=4))
                     st = builder.store(line, builder.bitcast(lines[b], _F32XW.as_pointer()), align=64)
                     st.set_metadata("nontemporal", nontemporal)
 
@@ -172,14 +216,14 @@ def transpose_stream(typingctx, src, start, dst, offsets, lanes, at, first, carr
 
     A stream is a run of calls at ``at, at + 16, ...`` (``at`` a multiple of 16), ``first`` true
     for its first call; ``carry[carry_at + 16 * b:][:16]`` keeps column ``b`` for the next call.
-    With AVX-512 and ``nontemporal`` each call stores, per row, the one 64-byte-aligned line that
+    On x86 with AVX and ``nontemporal`` each call stores, per row, the one 64-byte-aligned line that
     ends ``s`` elements before the column (``s`` the row start's misalignment in floats): the
     previous column's last ``s`` elements and this one's first ``16 - s``, non-temporally (the
     line is not read first and evicts nothing: for outputs larger than the caches); a stream's
     first call stores only its own ``16 - s`` elements (a masked ordinary store, leaving what is
     before ``at`` alone). So after a stream's last call its last ``s`` elements are only in
     ``carry`` (``carry[carry_at + 16 * b + 16 - s:][:s]``) and the caller writes them. Otherwise
-    (no AVX-512, or ``nontemporal`` false) the columns are stored as they are (unaligned,
+    (no AVX, or ``nontemporal`` false) the columns are stored as they are (unaligned,
     ordinary stores) and that write by the caller repeats values already there.
 
     Rows must not overlap (repeated offsets with identical columns are allowed, but storing one
@@ -208,12 +252,12 @@ def transpose_stream(typingctx, src, start, dst, offsets, lanes, at, first, carr
                     p = _lane_pointer(builder, dptr, optr, b, at_v)
                     builder.store(cols[b], builder.bitcast(p, _F32XW.as_pointer()), align=4)
 
-        if not _has_avx512(context):
+        if not _has_streams(context):
             plain()
         else:
             with builder.if_else(nt_v) as (streaming, cached):
                 with streaming:
-                    _stream_lines(builder, cols, kept, dptr, optr, at_v, first_v, lanes_v)
+                    _stream_lines(builder, cols, kept, dptr, optr, at_v, first_v, lanes_v, _has_avx512(context))
                 with cached:
                     plain()
         for b in range(WIDTH):
@@ -227,7 +271,7 @@ def transpose_stream(typingctx, src, start, dst, offsets, lanes, at, first, carr
 def store_fence(typingctx):
     """A full memory fence: every earlier store, non-temporal ones included, is visible after it."""
     def codegen(context, builder, signature, args):
-        if _has_avx512(context):  # x86: sfence orders non-temporal stores
+        if _has_streams(context):  # x86: sfence orders non-temporal stores
             fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), []), "llvm.x86.sse.sfence")
             builder.call(fn, [])
         builder.fence("seq_cst")
@@ -250,7 +294,7 @@ def address(typingctx, arr):
 
 @intrinsic
 def store_line(typingctx, dst, at, value):
-    """``dst.flat[at:at + 16] = value``: one non-temporal 64-byte store where the CPU has AVX-512
+    """``dst.flat[at:at + 16] = value``: one non-temporal 64-byte store on x86 CPUs with AVX
     (``dst.flat[at]`` must then be 64-byte aligned), an ordinary vector store elsewhere. For the
     benchmark's write-bandwidth ceiling."""
     if not _is_float32_c(dst):
@@ -261,7 +305,7 @@ def store_line(typingctx, dst, at, value):
         p = builder.gep(_data(context, builder, signature.args[0], dst_v), [at_v])
         line = builder.insert_element(ir.Constant(_F32XW, ir.Undefined), value_v, ir.Constant(ir.IntType(32), 0))
         line = builder.shuffle_vector(line, ir.Constant(_F32XW, ir.Undefined), ir.Constant(_MASK, [0] * WIDTH))
-        if _has_avx512(context):
+        if _has_streams(context):
             st = builder.store(line, builder.bitcast(p, _F32XW.as_pointer()), align=64)
             st.set_metadata("nontemporal", builder.module.add_metadata([ir.Constant(ir.IntType(32), _NT)]))
         else:

@@ -18,14 +18,17 @@ LANES = WIDTH
 RUN = 16
 NRM = 3 * RUN * LANES  # the staged normals follow the staged positions
 #: Output bytes (positions + normals of one model's crowd) above which the skinned vertices bypass
-#: the caches: non-temporal stores, on CPUs with AVX-512 (elsewhere this has no effect). About half
-#: a core's L2 here (2 MB). In the benchmark, with other crowds' frames in between, an 8 MB output
-#: (100 CesiumMan) was skinned in 1.5-2.0 ms with ordinary stores, 1.16 ms with these (1,000: 0.8x
-#: the time), and a mixed crowd of 100 (three models, 1.4-3.1 MB each) in 1.10 ms with a 4 MB
-#: threshold, 0.83 ms with this one. One world's frames alone, outputs of 1.2-4.5 MB: 0.73x to
-#: 1.23x, no consistent difference; the stage alone, called again and again on 32 characters
-#: (2.5-3 MB, cached): 1.07-1.25x slower with streams. A trade-off; the benchmark's interleaved
-#: frames decide it. -1: never.
+#: the caches: non-temporal stores, on x86 CPUs with AVX2 or AVX-512 (elsewhere this has no
+#: effect). Measured on a Skylake-SP host (AVX-512, L2 1 MB per core): in the benchmark, with other
+#: crowds' frames in between, an 8 MB output (100 CesiumMan) was skinned in 1.5-2.0 ms with
+#: ordinary stores, 1.16 ms with these (1,000: 0.8x the time), and a mixed crowd of 100 (three
+#: models, 1.4-3.1 MB each) in 1.10 ms with a 4 MB threshold, 0.83 ms with this one; the stage
+#: alone, called again and again on 32 characters (2.5-3 MB, cached): 1.07-1.25x slower with
+#: streams. On a Zen 3 host (AVX2, L3 32 MB), benchmark runs alternated with and without streams:
+#: 1,000 CesiumMan 6.9 against 9.1-9.5 ms, Fox 3.0 against 4.4-5.0, mixed 7.0 against 10.1-10.7,
+#: the ozz-like crowd 14.3 against 13.9-16.1; 100 CesiumMan 0.84 against 0.83-1.07 (but called
+#: again and again on its own, an output that stays in L3 was 0.8x as fast streamed). A
+#: trade-off; the benchmark's interleaved frames decide it. -1: never.
 STREAM_ABOVE = 1 << 20
 #: A crowd's last, partial block of at most this many characters is skinned character by character
 #: (lane = vertex: about 4x a block lane's cost per character) instead of as a block whose empty

@@ -272,9 +272,18 @@ def skin_fixture():
     return out
 
 
-def test_code_for_cpus_without_avx512_gives_the_same_result(tmp_path):
-    """The kernel compiled with AVX-512 switched off (AVX2 code: the shuffles lowered otherwise,
-    no non-temporal stores; a subprocess with its own numba cache) gives the same result."""
+# What switching a vector extension off also switches off (LLVM's implications): the older code
+# each CPU here can run, compiled in a subprocess.
+_NEWER_THAN = {"avx512f": ("avx512", "avx10", "amx-avx512", "evex512"),
+               "avx2": ("avx2", "avx512", "avx10", "amx-avx512", "evex512", "avxvnni", "avxifma", "avxneconvert",
+                        "sha512", "sm4")}
+
+
+@pytest.mark.parametrize("newest", ["avx512f", "avx2"])
+def test_code_for_older_cpus_gives_the_same_result(tmp_path, newest):
+    """The kernel compiled with AVX-512 switched off (AVX2 code: the transposes and the
+    non-temporal lines built from other shuffles), or with AVX2 switched off (no non-temporal
+    stores), in a subprocess with its own numba cache, gives the same result."""
     import os
     import subprocess
     import sys
@@ -282,11 +291,9 @@ def test_code_for_cpus_without_avx512_gives_the_same_result(tmp_path):
     from llvmlite import binding
 
     features = binding.get_host_cpu_features().flatten().split(",")
-    if "+avx512f" not in features:
-        pytest.skip("this CPU has no AVX-512: the kernel here already is the code without it")
-    # every AVX-512 feature off (any one left on would switch avx512f back on): AVX2 code
-    off = ",".join("-" + f[1:] if f[1:].startswith(("avx512", "avx10", "amx-avx512", "evex512")) else f
-                   for f in features)
+    if "+" + newest not in features:
+        pytest.skip(f"this CPU has no {newest}")
+    off = ",".join("-" + f[1:] if f[1:].startswith(_NEWER_THAN[newest]) else f for f in features)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=root, NUMBA_CPU_FEATURES=off)
     out = tmp_path / "other.npy"
