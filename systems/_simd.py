@@ -11,10 +11,12 @@ asks for them (stores that do not first read the line they overwrite: for output
 than the caches, written and not read by the frame). Also here: :func:`store_fence` (after
 non-temporal stores), :func:`address` (an array's address, for alignment), :func:`store_line`
 (the benchmark's non-temporal fill) and :func:`prefer_wide_vectors` (512-bit vectors for the
-function it is called in); for skinning one character with lane = vertex, :func:`blend_rows`
-(a vertex's blended matrix as one vector), :func:`transpose16`, :func:`interleave3` and
-:func:`deinterleave3` (x y z points to and from rows of 16), and :func:`fma` (one rounding,
-whatever LLVM would contract).
+function it is called in); the skinning arithmetic as straight-line vector code,
+:func:`skin_lanes` (one vertex of a block of 16 characters) and :func:`emit_lanes` (16 vertices of
+one character, from their blended matrices); for skinning one character with lane = vertex,
+:func:`blend_rows` (a vertex's blended matrix as one vector), :func:`transpose16`,
+:func:`interleave3` and :func:`deinterleave3` (x y z points to and from rows of 16), and
+:func:`fma` (one rounding, whatever LLVM would contract).
 
 A note for whoever edits this file: numba's on-disk cache of a kernel is keyed to the kernel's
 own source file, not to the helpers it inlines. After changing this module (or ``_quat.py``),
@@ -413,7 +415,7 @@ def deinterleave3(typingctx, src, at, dst, dst_at):
 def blend_rows(typingctx, src, joints, weights, v, k, dst, dst_at):
     """``dst[dst_at:dst_at + 16] = sum over i < k of weights[v, i] * src[16 * joints[v, i]:][:16]``,
     in that order, the first a product and each further one a fused multiply-add of 16 floats
-    (as :func:`systems.skinning._skin_vertex` sums them): vertex ``v``'s blended matrix
+    (as :func:`skin_lanes` sums them): vertex ``v``'s blended matrix
     when ``src`` holds one character's matrices as rows of 16. For ``k <= 4`` exactly four
     influences are read, without a loop: ``joints`` must have at least four columns, those past
     ``k`` weight 0 and a valid row (as :func:`systems.skinning.compact_influences` pads them)."""
@@ -471,3 +473,167 @@ def fma(typingctx, a, b, c):
         return builder.call(f, list(args))
 
     return types.float32(types.float32, types.float32, types.float32), codegen
+
+
+# -- the skinning kernel's arithmetic, 16 lanes at a time -----------------------------------------
+# numba's loops over the 16 lanes of a block carried, per vertex, runtime checks that the output
+# and the palette rows do not overlap, and the row addresses: about 130 scalar instructions before
+# two 8-lane iterations on AVX2. These intrinsics are the same arithmetic as straight-line vector
+# code, in chunks of one register (8 floats with AVX2, 16 with AVX-512).
+
+_FAST = ("fast",)
+
+
+def _chunk(context) -> int:
+    """Floats per vector register of the code being generated (8 without AVX-512)."""
+    return WIDTH if _has_avx512(context) else WIDTH // 2
+
+
+def _splat(builder, x, vt):
+    """``x`` (a float) in every lane of a vector of type ``vt``."""
+    v = builder.insert_element(ir.Constant(vt, ir.Undefined), x, ir.Constant(ir.IntType(32), 0))
+    return builder.shuffle_vector(v, ir.Constant(vt, ir.Undefined),
+                                  ir.Constant(ir.VectorType(ir.IntType(32), vt.count), [0] * vt.count))
+
+
+def _emit_ir(builder, m, p, q, vt):
+    """Positions and unit normals of the points ``p`` and directions ``q`` (three vectors each)
+    through the blended 3x4 matrices ``m`` (twelve vectors, row-major): six vectors x, y, z, nx,
+    ny, nz. Every sum is a fused multiply-add, in the order of the scalar code it replaced; a zero
+    normal stays zero."""
+    mod = builder.module
+    fma = cgutils.get_or_insert_function(mod, ir.FunctionType(vt, [vt] * 3), f"llvm.fma.v{vt.count}f32")
+    sqrt = cgutils.get_or_insert_function(mod, ir.FunctionType(vt, [vt]), f"llvm.sqrt.v{vt.count}f32")
+
+    def f(a, b, c):
+        return builder.call(fma, [a, b, c], fastmath=_FAST)
+
+    out = [f(m[4 * r + 2], p[2], f(m[4 * r + 1], p[1], f(m[4 * r], p[0], m[4 * r + 3]))) for r in range(3)]
+    n = [f(m[4 * r + 2], q[2], f(m[4 * r + 1], q[1], builder.fmul(m[4 * r], q[0]))) for r in range(3)]
+    length2 = f(n[2], n[2], f(n[1], n[1], builder.fmul(n[0], n[0])))
+    zero = ir.Constant(vt, [0.0] * vt.count)
+    inv = builder.fdiv(ir.Constant(vt, [1.0] * vt.count), builder.call(sqrt, [length2], fastmath=_FAST))
+    inv = builder.select(builder.fcmp_ordered(">", length2, zero), inv, zero)
+    return out + [builder.fmul(c, inv) for c in n]
+
+
+def _store_lanes(builder, values, optr, o, o_normals, at):
+    """``values`` (x, y, z, nx, ny, nz) at ``out[o + c * 16 + at]`` and ``out[o_normals + c * 16 + at]``."""
+    for c, v in enumerate(values):
+        base = o if c < 3 else o_normals
+        i = builder.add(base, ir.Constant(_I64, WIDTH * (c % 3) + at))
+        builder.store(v, builder.bitcast(builder.gep(optr, [i]), v.type.as_pointer()), align=4)
+
+
+def _is_c(a, dtype, ndim):
+    return isinstance(a, types.Array) and a.dtype == dtype and a.ndim == ndim and a.layout == "C"
+
+
+@intrinsic
+def skin_lanes(typingctx, pal, count, joints, weights, v, px, py, pz, qx, qy, qz, out, o, o_normals):
+    """Vertex ``v`` (bind position ``px, py, pz``, normal ``qx, qy, qz``) of the 16 characters of a
+    block: ``out[o + 16 c + b]`` is coordinate c of character b's position, ``out[o_normals + 16 c
+    + b]`` of its unit normal. ``pal (P, 12 * 16)`` holds the block's skinning matrices,
+    ``pal[p, 16 e + b]`` element e of character b's 3x4 matrix p; the vertex's blended matrix is
+    ``w0 * pal[j0]``, then ``fma(w_i, pal[j_i], .)`` for its other ``count`` influences
+    (``joints, weights (V, K)``), all zero for none."""
+    f32 = types.float32
+    if not (_is_c(pal, f32, 2) and _is_c(joints, types.int32, 2) and _is_c(weights, f32, 2)
+            and _is_c(out, f32, 1)):
+        return None
+    sig = types.void(pal, types.int64, joints, weights, types.int64, f32, f32, f32, f32, f32, f32, out,
+                     types.int64, types.int64)
+
+    def codegen(context, builder, signature, args):
+        pal_v, k_v, j_v, w_v, v_v, px_v, py_v, pz_v, qx_v, qy_v, qz_v, out_v, o_v, on_v = args
+        a = signature.args
+        parr = context.make_array(a[0])(context, builder, pal_v)
+        row = cgutils.unpack_tuple(builder, parr.shape, 2)[1]
+        jarr = context.make_array(a[2])(context, builder, j_v)
+        width = cgutils.unpack_tuple(builder, jarr.shape, 2)[1]
+        wptr = _data(context, builder, a[3], w_v)
+        optr = _data(context, builder, a[11], out_v)
+        size = _chunk(context)
+        vt = ir.VectorType(ir.FloatType(), size)
+        base = builder.mul(v_v, width)
+        p = [_splat(builder, x, vt) for x in (px_v, py_v, pz_v)]
+        q = [_splat(builder, x, vt) for x in (qx_v, qy_v, qz_v)]
+        accs = [cgutils.alloca_once(builder, vt) for _ in range(12)]
+
+        def influence(i, first, at):
+            j = builder.sext(builder.load(builder.gep(jarr.data, [builder.add(base, i)])), _I64)
+            w = _splat(builder, builder.load(builder.gep(wptr, [builder.add(base, i)])), vt)
+            start = builder.add(builder.mul(j, row), ir.Constant(_I64, at))
+            for e in range(12):
+                ptr = builder.gep(parr.data, [builder.add(start, ir.Constant(_I64, WIDTH * e))])
+                x = builder.load(builder.bitcast(ptr, vt.as_pointer()), align=4)
+                acc = builder.fmul(w, x) if first else builder.call(
+                    cgutils.get_or_insert_function(builder.module, ir.FunctionType(vt, [vt] * 3),
+                                                   f"llvm.fma.v{size}f32"), [w, x, builder.load(accs[e])],
+                    fastmath=_FAST)
+                builder.store(acc, accs[e])
+
+        def lanes(at):  # the blended matrices of lanes at .. at + size - 1, through to their outputs
+            m = [builder.load(acc) for acc in accs]
+            _store_lanes(builder, _emit_ir(builder, m, p, q, vt), optr, o_v, on_v, at)
+
+        # one to four influences: straight-line code for each count (a loop's exit, taken after a
+        # varying number of influences, was mispredicted: 1.4x slower for Fox's one or two)
+        end = builder.append_basic_block("skin_lanes.end")
+        other = builder.append_basic_block("skin_lanes.other")
+        switch = builder.switch(k_v, other)
+        for count in range(1, 5):
+            block = builder.append_basic_block(f"skin_lanes.k{count}")
+            switch.add_case(ir.Constant(_I64, count), block)
+            builder.position_at_end(block)
+            for at in range(0, WIDTH, size):
+                for i in range(count):
+                    influence(ir.Constant(_I64, i), i == 0, at)
+                lanes(at)
+            builder.branch(end)
+        builder.position_at_end(other)  # none, or more than four
+        for at in range(0, WIDTH, size):
+            with builder.if_else(builder.icmp_signed(">", k_v, ir.Constant(_I64, 0))) as (some, none):
+                with some:
+                    influence(ir.Constant(_I64, 0), True, at)
+                    with cgutils.for_range(builder, builder.sub(k_v, ir.Constant(_I64, 1))) as loop:
+                        influence(builder.add(loop.index, ir.Constant(_I64, 1)), False, at)
+                with none:
+                    for e in range(12):
+                        builder.store(ir.Constant(vt, [0.0] * size), accs[e])
+            lanes(at)
+        builder.branch(end)
+        builder.position_at_end(end)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def emit_lanes(typingctx, src, m_at, p_at, out, o, o_normals):
+    """:func:`skin_lanes`'s output step for 16 vertices of one character (lane = vertex): the
+    blended matrices are ``src[m_at + 16 e + h]`` (element e of vertex h's), the bind positions
+    ``src[p_at + 16 c + h]`` and normals ``src[p_at + 16 (3 + c) + h]``; the same arithmetic, so a
+    character skinned alone is bit for bit a block's lane."""
+    if not (_is_c(src, types.float32, 1) and _is_c(out, types.float32, 1)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        src_v, m_v, p_v, out_v, o_v, on_v = args
+        sptr = _data(context, builder, signature.args[0], src_v)
+        optr = _data(context, builder, signature.args[3], out_v)
+        size = _chunk(context)
+        vt = ir.VectorType(ir.FloatType(), size)
+
+        def load(start, e, at):
+            ptr = builder.gep(sptr, [builder.add(start, ir.Constant(_I64, WIDTH * e + at))])
+            return builder.load(builder.bitcast(ptr, vt.as_pointer()), align=4)
+
+        for at in range(0, WIDTH, size):
+            m = [load(m_v, e, at) for e in range(12)]
+            p = [load(p_v, c, at) for c in range(3)]
+            q = [load(p_v, 3 + c, at) for c in range(3)]
+            _store_lanes(builder, _emit_ir(builder, m, p, q, vt), optr, o_v, on_v, at)
+        return context.get_dummy_value()
+
+    return types.void(src, types.int64, types.int64, out, types.int64, types.int64), codegen

@@ -6,8 +6,8 @@ import numpy as np
 from numba import njit, prange
 
 from ._quat import JIT
-from ._simd import (WIDTH, address, blend_rows, deinterleave3, fma, interleave3, prefer_wide_vectors, store_fence,
-                    transpose16, transpose_stream)
+from ._simd import (WIDTH, address, blend_rows, deinterleave3, emit_lanes, fma, interleave3, prefer_wide_vectors,
+                    skin_lanes, store_fence, transpose16, transpose_stream)
 from .columns import live
 from .update_rate import ALL_ROWS, due_rows, row_of
 
@@ -101,19 +101,18 @@ SINGLE = 2 * RUN * WIDTH + 6 * RUN  # scratch of a single character's run
 
 
 def scratch_shape(palette: int, chunks: int) -> tuple:
-    """Per-chunk scratch of :func:`skin_meshes`: a transposed palette block, one blended matrix per
-    lane (vertices of more than four influences), a run of outputs, the last transposed column
-    of each lane's two output streams, and a single character's run: blended matrices, their
-    transpose and its bind positions and normals."""
-    return (chunks, (palette + 1) * 12 * LANES + 2 * NRM + 2 * WIDTH * LANES + SINGLE)
+    """Per-chunk scratch of :func:`skin_meshes`: a transposed palette block, a run of outputs, the
+    last transposed column of each lane's two output streams, and a single character's run:
+    blended matrices, their transpose and its bind positions and normals."""
+    return (chunks, palette * 12 * LANES + 2 * NRM + 2 * WIDTH * LANES + SINGLE)
 
 
 # The kernel runs over blocks of LANES characters. A block's palette is stored transposed,
-# pal[p, e * LANES + b] (element e of character b's 3x4 matrix p), so the loops over b read
-# contiguous memory and compile to SIMD code; every index is a constant offset in a palette row,
-# the arrays indexed in place (a row view per influence and vertex cost a reference count
-# increment and decrement, out-of-line calls, in the innermost loop; without them the stage ran
-# 1.03-1.22x faster).
+# pal[p, e * LANES + b] (element e of character b's 3x4 matrix p), so that a vertex's blended
+# matrices for the block's characters are sums of contiguous rows: systems._simd.skin_lanes, as
+# straight-line vector code. (As numba loops over b, each vertex also ran overlap checks between
+# the output and the palette rows it read: with AVX2 about 130 scalar instructions per vertex
+# for two 8-lane iterations of arithmetic.)
 # Lanes past the last character repeat it, so every character goes through the same code.
 # Outputs are staged out[(3 * r + c) * LANES + b] for vertex r of the run and coordinate c (the
 # normals NRM further on): for character b the run's 48 floats are a column of that 48 x LANES
@@ -123,43 +122,6 @@ def scratch_shape(palette: int, chunks: int) -> tuple:
 # writes them, and the mesh's last, shorter run, element by element. The last `singles`
 # characters are not in blocks: each is skinned alone, lane = vertex (_skin_single), by the same
 # fused multiply-adds in the same order.
-
-
-@njit(inline="always", **JIT)
-def _mul(pal, p, w, b):
-    """``w`` times character b's matrix ``p`` of a block's palette (``pal[p, e * LANES + b]``, element e)."""
-    return (w * pal[p, b], w * pal[p, LANES + b], w * pal[p, 2 * LANES + b], w * pal[p, 3 * LANES + b],
-            w * pal[p, 4 * LANES + b], w * pal[p, 5 * LANES + b], w * pal[p, 6 * LANES + b],
-            w * pal[p, 7 * LANES + b], w * pal[p, 8 * LANES + b], w * pal[p, 9 * LANES + b],
-            w * pal[p, 10 * LANES + b], w * pal[p, 11 * LANES + b])
-
-
-@njit(inline="always", **JIT)
-def _mad(m, pal, p, w, b):
-    return (fma(w, pal[p, b], m[0]), fma(w, pal[p, LANES + b], m[1]), fma(w, pal[p, 2 * LANES + b], m[2]),
-            fma(w, pal[p, 3 * LANES + b], m[3]), fma(w, pal[p, 4 * LANES + b], m[4]),
-            fma(w, pal[p, 5 * LANES + b], m[5]), fma(w, pal[p, 6 * LANES + b], m[6]),
-            fma(w, pal[p, 7 * LANES + b], m[7]), fma(w, pal[p, 8 * LANES + b], m[8]),
-            fma(w, pal[p, 9 * LANES + b], m[9]), fma(w, pal[p, 10 * LANES + b], m[10]),
-            fma(w, pal[p, 11 * LANES + b], m[11]))
-
-
-@njit(inline="always", **JIT)
-def _emit(m, px, py, pz, qx, qy, qz, out, o):
-    """Position and unit normal through the blended matrix ``m`` into ``out[o + c * LANES]`` and
-    ``out[NRM + o + c * LANES]``. Every sum is spelt with fused multiply-adds (as in the blended
-    matrices and the palettes): a block's lanes and a single character's vertices round alike."""
-    out[o] = fma(m[2], pz, fma(m[1], py, fma(m[0], px, m[3])))
-    out[o + LANES] = fma(m[6], pz, fma(m[5], py, fma(m[4], px, m[7])))
-    out[o + 2 * LANES] = fma(m[10], pz, fma(m[9], py, fma(m[8], px, m[11])))
-    nx = fma(m[2], qz, fma(m[1], qy, m[0] * qx))
-    ny = fma(m[6], qz, fma(m[5], qy, m[4] * qx))
-    nz = fma(m[10], qz, fma(m[9], qy, m[8] * qx))
-    length2 = fma(nz, nz, fma(ny, ny, nx * nx))
-    inv = np.float32(1.0) / np.sqrt(length2) if length2 > np.float32(0.0) else np.float32(0.0)
-    out[NRM + o] = nx * inv
-    out[NRM + o + LANES] = ny * inv
-    out[NRM + o + 2 * LANES] = nz * inv
 
 
 @njit(inline="always", **JIT)
@@ -183,47 +145,6 @@ def _build_palette(model, rows, i0, nb, palette_joints, inverse_bind, pal):
 
 
 @njit(inline="always", **JIT)
-def _skin_vertex(pal, count, joints, weights, v, px, py, pz, qx, qy, qz, acc, out, o):
-    """One vertex for the LANES characters of a block; one SIMD loop per influence count."""
-    k = count[v]
-    if k == 1:
-        p0, w0 = joints[v, 0], weights[v, 0]
-        for b in range(LANES):
-            _emit(_mul(pal, p0, w0, b), px, py, pz, qx, qy, qz, out, o + b)
-    elif k == 2:
-        p0, w0, p1, w1 = joints[v, 0], weights[v, 0], joints[v, 1], weights[v, 1]
-        for b in range(LANES):
-            _emit(_mad(_mul(pal, p0, w0, b), pal, p1, w1, b), px, py, pz, qx, qy, qz, out, o + b)
-    elif k == 3:
-        p0, w0, p1, w1 = joints[v, 0], weights[v, 0], joints[v, 1], weights[v, 1]
-        p2, w2 = joints[v, 2], weights[v, 2]
-        for b in range(LANES):
-            _emit(_mad(_mad(_mul(pal, p0, w0, b), pal, p1, w1, b), pal, p2, w2, b), px, py, pz, qx, qy, qz, out,
-                  o + b)
-    elif k == 4:
-        p0, w0, p1, w1 = joints[v, 0], weights[v, 0], joints[v, 1], weights[v, 1]
-        p2, w2, p3, w3 = joints[v, 2], weights[v, 2], joints[v, 3], weights[v, 3]
-        for b in range(LANES):
-            _emit(_mad(_mad(_mad(_mul(pal, p0, w0, b), pal, p1, w1, b), pal, p2, w2, b), pal, p3, w3, b),
-                  px, py, pz, qx, qy, qz, out, o + b)
-    elif k == 0:
-        zero = np.float32(0.0)
-        m = (zero, zero, zero, zero, zero, zero, zero, zero, zero, zero, zero, zero)
-        for b in range(LANES):
-            _emit(m, px, py, pz, qx, qy, qz, out, o + b)
-    else:  # more than four: accumulate the blended matrices in acc, one SIMD loop per influence
-        p0, w0 = joints[v, 0], weights[v, 0]
-        for e in range(12 * LANES):  # acc: (1, 12 * LANES)
-            acc[0, e] = w0 * pal[p0, e]
-        for kk in range(1, k):
-            p, w = joints[v, kk], weights[v, kk]
-            for e in range(12 * LANES):
-                acc[0, e] = fma(w, pal[p, e], acc[0, e])
-        for b in range(LANES):
-            _emit(_mul(acc, 0, np.float32(1.0), b), px, py, pz, qx, qy, qz, out, o + b)
-
-
-@njit(inline="always", **JIT)
 def _build_single_palette(model, i, palette_joints, inverse_bind, pal):
     """Character ``i``'s skinning matrices, ``pal[16 * p + e]`` (element e of its 3x4 matrix p, then
     four zeros): one vector per matrix, as :func:`_build_palette` computes them."""
@@ -242,8 +163,8 @@ def _skin_single(pal, count, joints, weights, positions, normals, run, nv, work,
     """Run ``run`` (RUN vertices) of one character whose row starts at ``out_pos[at]``, lane = vertex:
     each vertex's blended matrix is one vector (:func:`_build_single_palette`), RUN of them are
     transposed so that the positions and normals are computed RUN vertices at a time by the same
-    expressions as a block's (:func:`_emit`), then interleaved into the row. Bit for bit a
-    block's result."""
+    vector code as a block's (:func:`systems._simd.emit_lanes`), then interleaved into the row.
+    Bit for bit a block's result."""
     prefer_wide_vectors()  # as the blocks' loops: the same reciprocal square root as theirs
     v0 = run * RUN
     nr = min(RUN, nv - v0)
@@ -259,13 +180,7 @@ def _skin_single(pal, count, joints, weights, positions, normals, run, nv, work,
             for c in range(3):
                 work[bind + c * RUN + h] = positions[v0 + h, c]
                 work[bind + (3 + c) * RUN + h] = normals[v0 + h, c]
-    b, m = bind, blended
-    for h in range(RUN):  # vertices past nr: whatever is in the scratch, never stored
-        _emit((work[m + h], work[m + RUN + h], work[m + 2 * RUN + h], work[m + 3 * RUN + h], work[m + 4 * RUN + h],
-               work[m + 5 * RUN + h], work[m + 6 * RUN + h], work[m + 7 * RUN + h], work[m + 8 * RUN + h],
-               work[m + 9 * RUN + h], work[m + 10 * RUN + h], work[m + 11 * RUN + h]),
-              work[b + h], work[b + RUN + h], work[b + 2 * RUN + h], work[b + 3 * RUN + h], work[b + 4 * RUN + h],
-              work[b + 5 * RUN + h], out, h)
+    emit_lanes(work, blended, bind, out, 0, NRM)  # vertices past nr: whatever is in the scratch, never stored
     if nr == RUN:
         interleave3(out, 0, out_pos, at + 3 * v0)
         interleave3(out, NRM, out_nrm, at + 3 * v0)
@@ -309,9 +224,8 @@ def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals
         prefer_wide_vectors()  # the 16-lane loops in one AVX-512 register, not two halves
         work = scratch[c]
         pal = work[: npal * 12 * LANES].reshape((npal, 12 * LANES))
-        acc = work[npal * 12 * LANES: (npal + 1) * 12 * LANES].reshape((1, 12 * LANES))
-        out = work[(npal + 1) * 12 * LANES: (npal + 1) * 12 * LANES + 2 * NRM]
-        carry_at = (npal + 1) * 12 * LANES + 2 * NRM
+        out = work[npal * 12 * LANES: npal * 12 * LANES + 2 * NRM]
+        carry_at = npal * 12 * LANES + 2 * NRM
         carry = work[carry_at: carry_at + 2 * WIDTH * LANES]  # positions, then normals: WIDTH per lane
         single = work[carry_at + 2 * WIDTH * LANES:]
         row_at = np.empty(LANES, np.int64)  # where each lane's row starts in out_pos / out_nrm
@@ -341,8 +255,8 @@ def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals
                 nr = min(RUN, nv - v0)
                 for r in range(nr):
                     v = v0 + r
-                    _skin_vertex(pal, count, joints, weights, v, positions[v, 0], positions[v, 1], positions[v, 2],
-                                 normals[v, 0], normals[v, 1], normals[v, 2], acc, out, r * 3 * LANES)
+                    skin_lanes(pal, count[v], joints, weights, v, positions[v, 0], positions[v, 1], positions[v, 2],
+                               normals[v, 0], normals[v, 1], normals[v, 2], out, r * 3 * LANES, NRM + r * 3 * LANES)
                 if nr == RUN:
                     for t in range(3):
                         at = 3 * v0 + t * WIDTH
