@@ -6,7 +6,7 @@ loads and stores took twice as long as computing them. :func:`transpose_stream` 
 16 floats, transposes them (with AVX-512: four rounds of perfect-shuffle interleaves, 64
 ``vpermt2ps``; elsewhere as four 8 x 8 blocks of shuffles AVX2 has as single instructions; LLVM
 lowers the generic vector code to whatever the CPU has) and writes the 16 columns as parts of 16
-output rows, with whole-cache-line non-temporal stores on x86 CPUs with AVX where the caller
+output rows, with whole-cache-line non-temporal stores on x86 CPUs with AVX2 where the caller
 asks for them (stores that do not first read the line they overwrite: for outputs far larger
 than the caches, written and not read by the frame). Also here: :func:`store_fence` (after
 non-temporal stores), :func:`address` (an array's address, for alignment), :func:`store_line`
@@ -218,14 +218,14 @@ def transpose_stream(typingctx, src, start, dst, offsets, lanes, at, first, carr
 
     A stream is a run of calls at ``at, at + 16, ...`` (``at`` a multiple of 16), ``first`` true
     for its first call; ``carry[carry_at + 16 * b:][:16]`` keeps column ``b`` for the next call.
-    On x86 with AVX and ``nontemporal`` each call stores, per row, the one 64-byte-aligned line that
+    On x86 with AVX2 and ``nontemporal`` each call stores, per row, the one 64-byte-aligned line that
     ends ``s`` elements before the column (``s`` the row start's misalignment in floats): the
     previous column's last ``s`` elements and this one's first ``16 - s``, non-temporally (the
     line is not read first and evicts nothing: for outputs larger than the caches); a stream's
     first call stores only its own ``16 - s`` elements (a masked ordinary store, leaving what is
     before ``at`` alone). So after a stream's last call its last ``s`` elements are only in
     ``carry`` (``carry[carry_at + 16 * b + 16 - s:][:s]``) and the caller writes them. Otherwise
-    (no AVX, or ``nontemporal`` false) the columns are stored as they are (unaligned,
+    (no AVX2, or ``nontemporal`` false) the columns are stored as they are (unaligned,
     ordinary stores) and that write by the caller repeats values already there.
 
     Rows must not overlap (repeated offsets with identical columns are allowed, but storing one
@@ -296,7 +296,7 @@ def address(typingctx, arr):
 
 @intrinsic
 def store_line(typingctx, dst, at, value):
-    """``dst.flat[at:at + 16] = value``: one non-temporal 64-byte store on x86 CPUs with AVX
+    """``dst.flat[at:at + 16] = value``: one non-temporal 64-byte store on x86 CPUs with AVX2
     (``dst.flat[at]`` must then be 64-byte aligned), an ordinary vector store elsewhere. For the
     benchmark's write-bandwidth ceiling."""
     if not _is_float32_c(dst):
@@ -582,12 +582,12 @@ def skin_lanes(typingctx, pal, count, joints, weights, v, px, py, pz, qx, qy, qz
         end = builder.append_basic_block("skin_lanes.end")
         other = builder.append_basic_block("skin_lanes.other")
         switch = builder.switch(k_v, other)
-        for count in range(1, 5):
-            block = builder.append_basic_block(f"skin_lanes.k{count}")
-            switch.add_case(ir.Constant(_I64, count), block)
+        for k in range(1, 5):
+            block = builder.append_basic_block(f"skin_lanes.k{k}")
+            switch.add_case(ir.Constant(_I64, k), block)
             builder.position_at_end(block)
             for at in range(0, WIDTH, size):
-                for i in range(count):
+                for i in range(k):
                     influence(ir.Constant(_I64, i), i == 0, at)
                 lanes(at)
             builder.branch(end)
