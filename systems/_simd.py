@@ -56,6 +56,18 @@ def _vector_at(builder, ptr, at):
     return builder.bitcast(builder.gep(ptr, [at]), _F32XW.as_pointer())
 
 
+def _splat(builder, x, vt):
+    """``x`` (a scalar of ``vt``'s element type) in every lane of a vector of type ``vt``."""
+    v = builder.insert_element(ir.Constant(vt, ir.Undefined), x, ir.Constant(ir.IntType(32), 0))
+    return builder.shuffle_vector(v, ir.Constant(vt, ir.Undefined),
+                                  ir.Constant(ir.VectorType(ir.IntType(32), vt.count), [0] * vt.count))
+
+
+def _vector_fma(builder, vt):
+    """``llvm.fma`` on vectors of type ``vt`` (float32)."""
+    return cgutils.get_or_insert_function(builder.module, ir.FunctionType(vt, [vt] * 3), f"llvm.fma.v{vt.count}f32")
+
+
 def _transpose(context, builder, sptr, start):
     """The 16 columns of the 16 x 16 matrix at ``sptr + start`` (rows of 16), as vectors.
 
@@ -173,9 +185,7 @@ def _stream_lines(builder, cols, kept, dptr, optr, at, first, lanes, avx512):
         s = builder.and_(builder.lshr(addr, ir.Constant(_I64, 2)), ir.Constant(_I64, WIDTH - 1))
         lines.append(builder.inttoptr(builder.and_(addr, ir.Constant(_I64, -64)), ir.PointerType()))
         offsets.append(s)
-        shifts.append(builder.shuffle_vector(builder.insert_element(ir.Constant(_MASK, ir.Undefined),
-                                                                    builder.trunc(s, i32), ir.Constant(i32, 0)),
-                                             ir.Constant(_MASK, ir.Undefined), ir.Constant(_MASK, [0] * WIDTH)))
+        shifts.append(_splat(builder, builder.trunc(s, i32), _MASK))
 
     def line_of(b, previous):
         """Lane i: element i - s of column b (i >= s), else element 16 - s + i of ``previous``."""
@@ -185,8 +195,7 @@ def _stream_lines(builder, cols, kept, dptr, optr, at, first, lanes, avx512):
         # the 32 floats previous ++ column as four blocks of 8; line[j] = block (2 - q + h), element
         # i - r for j = 8 h + i, s = 8 q + r, i >= r; else block (1 - q + h), element i - r + 8
         r = builder.trunc(builder.and_(offsets[b], ir.Constant(_I64, 7)), i32)
-        r8 = builder.shuffle_vector(builder.insert_element(ir.Constant(_MASK8, ir.Undefined), r, ir.Constant(i32, 0)),
-                                    ir.Constant(_MASK8, ir.Undefined), ir.Constant(_MASK8, [0] * 8))
+        r8 = _splat(builder, r, _MASK8)
         index = builder.and_(builder.sub(iota8, r8), ir.Constant(_MASK8, [7] * 8))
         rotated = [builder.call(permute8, [builder.shuffle_vector(v, v, ir.Constant(_MASK8, list(range(8 * k, 8 * k + 8)))),
                                            index]) for v in (previous, cols[b]) for k in range(2)]
@@ -305,8 +314,7 @@ def store_line(typingctx, dst, at, value):
     def codegen(context, builder, signature, args):
         dst_v, at_v, value_v = args
         p = builder.gep(_data(context, builder, signature.args[0], dst_v), [at_v])
-        line = builder.insert_element(ir.Constant(_F32XW, ir.Undefined), value_v, ir.Constant(ir.IntType(32), 0))
-        line = builder.shuffle_vector(line, ir.Constant(_F32XW, ir.Undefined), ir.Constant(_MASK, [0] * WIDTH))
+        line = _splat(builder, value_v, _F32XW)
         if _has_streams(context):
             st = builder.store(line, builder.bitcast(p, _F32XW.as_pointer()), align=64)
             st.set_metadata("nontemporal", builder.module.add_metadata([ir.Constant(ir.IntType(32), _NT)]))
@@ -432,15 +440,13 @@ def blend_rows(typingctx, src, joints, weights, v, k, dst, dst_at):
         wptr = _data(context, builder, a[2], w_v)
         width = cgutils.unpack_tuple(builder, jarr.shape, 2)[1]
         base = builder.mul(v_v, width)
-        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_F32XW, [_F32XW] * 3), "llvm.fma.v16f32")
+        fma = _vector_fma(builder, _F32XW)
         acc = cgutils.alloca_once_value(builder, ir.Constant(_F32XW, [0.0] * WIDTH))
 
         def step(i, first=False):
             j = builder.sext(builder.load(builder.gep(jarr.data, [i])), _I64)
             w = builder.load(builder.gep(wptr, [i]))
-            wv = builder.shuffle_vector(builder.insert_element(ir.Constant(_F32XW, ir.Undefined), w,
-                                                               ir.Constant(ir.IntType(32), 0)),
-                                        ir.Constant(_F32XW, ir.Undefined), ir.Constant(_MASK, [0] * WIDTH))
+            wv = _splat(builder, w, _F32XW)
             row = builder.load(_vector_at(builder, sptr, builder.mul(j, ir.Constant(_I64, WIDTH))), align=4)
             builder.store(builder.fmul(wv, row) if first else builder.call(fma, [wv, row, builder.load(acc)]), acc)
 
@@ -489,21 +495,13 @@ def _chunk(context) -> int:
     return WIDTH if _has_avx512(context) else WIDTH // 2
 
 
-def _splat(builder, x, vt):
-    """``x`` (a float) in every lane of a vector of type ``vt``."""
-    v = builder.insert_element(ir.Constant(vt, ir.Undefined), x, ir.Constant(ir.IntType(32), 0))
-    return builder.shuffle_vector(v, ir.Constant(vt, ir.Undefined),
-                                  ir.Constant(ir.VectorType(ir.IntType(32), vt.count), [0] * vt.count))
-
-
 def _emit_ir(builder, m, p, q, vt):
     """Positions and unit normals of the points ``p`` and directions ``q`` (three vectors each)
     through the blended 3x4 matrices ``m`` (twelve vectors, row-major): six vectors x, y, z, nx,
     ny, nz. Every sum is a fused multiply-add, in the order of the scalar code it replaced; a zero
     normal stays zero."""
-    mod = builder.module
-    fma = cgutils.get_or_insert_function(mod, ir.FunctionType(vt, [vt] * 3), f"llvm.fma.v{vt.count}f32")
-    sqrt = cgutils.get_or_insert_function(mod, ir.FunctionType(vt, [vt]), f"llvm.sqrt.v{vt.count}f32")
+    fma = _vector_fma(builder, vt)
+    sqrt = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vt, [vt]), f"llvm.sqrt.v{vt.count}f32")
 
     def f(a, b, c):
         return builder.call(fma, [a, b, c], fastmath=_FAST)
@@ -559,6 +557,7 @@ def skin_lanes(typingctx, pal, count, joints, weights, v, px, py, pz, qx, qy, qz
         p = [_splat(builder, x, vt) for x in (px_v, py_v, pz_v)]
         q = [_splat(builder, x, vt) for x in (qx_v, qy_v, qz_v)]
         accs = [cgutils.alloca_once(builder, vt) for _ in range(12)]
+        fma = _vector_fma(builder, vt)
 
         def influence(i, first, at):
             j = builder.sext(builder.load(builder.gep(jarr.data, [builder.add(base, i)])), _I64)
@@ -567,10 +566,8 @@ def skin_lanes(typingctx, pal, count, joints, weights, v, px, py, pz, qx, qy, qz
             for e in range(12):
                 ptr = builder.gep(parr.data, [builder.add(start, ir.Constant(_I64, WIDTH * e))])
                 x = builder.load(builder.bitcast(ptr, vt.as_pointer()), align=4)
-                acc = builder.fmul(w, x) if first else builder.call(
-                    cgutils.get_or_insert_function(builder.module, ir.FunctionType(vt, [vt] * 3),
-                                                   f"llvm.fma.v{size}f32"), [w, x, builder.load(accs[e])],
-                    fastmath=_FAST)
+                acc = builder.fmul(w, x) if first else builder.call(fma, [w, x, builder.load(accs[e])],
+                                                                    fastmath=_FAST)
                 builder.store(acc, accs[e])
 
         def lanes(at):  # the blended matrices of lanes at .. at + size - 1, through to their outputs
