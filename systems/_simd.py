@@ -43,6 +43,10 @@ _IOTA = ir.Constant(_MASK, list(range(WIDTH)))
 _NT = 1  # !nontemporal metadata operand
 
 
+def _is_c(a, dtype, ndim):
+    return isinstance(a, types.Array) and a.dtype == dtype and a.ndim == ndim and a.layout == "C"
+
+
 def _is_float32_c(a):
     return isinstance(a, types.Array) and a.dtype == types.float32 and a.layout == "C"
 
@@ -51,9 +55,9 @@ def _data(context, builder, ty, value):
     return context.make_array(ty)(context, builder, value).data
 
 
-def _vector_at(builder, ptr, at):
-    """A pointer to the 16 floats at ``ptr + at``."""
-    return builder.bitcast(builder.gep(ptr, [at]), _F32XW.as_pointer())
+def _vector_at(builder, ptr, at, vt=_F32XW):
+    """A pointer to the vector of type ``vt`` (16 floats by default) at ``ptr + at``."""
+    return builder.bitcast(builder.gep(ptr, [at]), vt.as_pointer())
 
 
 def _splat(builder, x, vt):
@@ -87,7 +91,8 @@ def _transpose(context, builder, sptr, start):
                     for mask in (_LOW, _HIGH)]
         return rows
     h = WIDTH // 2
-    halves = [[builder.load(_half_at(builder, sptr, builder.add(start, ir.Constant(_I64, WIDTH * i + h * c))), align=4)
+    halves = [[builder.load(_vector_at(builder, sptr, builder.add(start, ir.Constant(_I64, WIDTH * i + h * c)), _F32X8),
+                             align=4)
                for c in range(2)] for i in range(WIDTH)]  # halves[i][c]: row i, columns 8 c .. 8 c + 7
     top = [_transpose8(builder, [halves[i][c] for i in range(h)]) for c in range(2)]  # rows 0-7
     bottom = [_transpose8(builder, [halves[h + i][c] for i in range(h)]) for c in range(2)]  # rows 8-15
@@ -101,11 +106,6 @@ _MASK8 = ir.VectorType(ir.IntType(32), 8)
 _UNPACK = [ir.Constant(_MASK8, m) for m in ([0, 8, 1, 9, 4, 12, 5, 13], [2, 10, 3, 11, 6, 14, 7, 15])]
 _PAIRS = [ir.Constant(_MASK8, m) for m in ([0, 1, 8, 9, 4, 5, 12, 13], [2, 3, 10, 11, 6, 7, 14, 15])]
 _HALVES = [ir.Constant(_MASK8, m) for m in ([0, 1, 2, 3, 8, 9, 10, 11], [4, 5, 6, 7, 12, 13, 14, 15])]
-
-
-def _half_at(builder, ptr, at):
-    """A pointer to the 8 floats at ``ptr + at``."""
-    return builder.bitcast(builder.gep(ptr, [at]), _F32X8.as_pointer())
 
 
 def _transpose8(builder, x):
@@ -427,9 +427,8 @@ def blend_rows(typingctx, src, joints, weights, v, k, dst, dst_at):
     when ``src`` holds one character's matrices as rows of 16. For ``k <= 4`` exactly four
     influences are read, without a loop: ``joints`` must have at least four columns, those past
     ``k`` weight 0 and a valid row (as :func:`systems.skinning.compact_influences` pads them)."""
-    if not (_is_float32_c(src) and _is_float32_c(dst) and isinstance(joints, types.Array) and joints.ndim == 2
-            and joints.dtype == types.int32 and joints.layout == "C" and isinstance(weights, types.Array)
-            and weights.ndim == 2 and weights.dtype == types.float32 and weights.layout == "C"):
+    if not (_is_float32_c(src) and _is_float32_c(dst) and _is_c(joints, types.int32, 2)
+            and _is_c(weights, types.float32, 2)):
         return None
 
     def codegen(context, builder, signature, args):
@@ -520,11 +519,7 @@ def _store_lanes(builder, values, optr, o, o_normals, at):
     for c, v in enumerate(values):
         base = o if c < 3 else o_normals
         i = builder.add(base, ir.Constant(_I64, WIDTH * (c % 3) + at))
-        builder.store(v, builder.bitcast(builder.gep(optr, [i]), v.type.as_pointer()), align=4)
-
-
-def _is_c(a, dtype, ndim):
-    return isinstance(a, types.Array) and a.dtype == dtype and a.ndim == ndim and a.layout == "C"
+        builder.store(v, _vector_at(builder, optr, i, v.type), align=4)
 
 
 @intrinsic
@@ -564,8 +559,8 @@ def skin_lanes(typingctx, pal, count, joints, weights, v, px, py, pz, qx, qy, qz
             w = _splat(builder, builder.load(builder.gep(wptr, [builder.add(base, i)])), vt)
             start = builder.add(builder.mul(j, row), ir.Constant(_I64, at))
             for e in range(12):
-                ptr = builder.gep(parr.data, [builder.add(start, ir.Constant(_I64, WIDTH * e))])
-                x = builder.load(builder.bitcast(ptr, vt.as_pointer()), align=4)
+                x = builder.load(_vector_at(builder, parr.data, builder.add(start, ir.Constant(_I64, WIDTH * e)), vt),
+                                 align=4)
                 acc = builder.fmul(w, x) if first else builder.call(fma, [w, x, builder.load(accs[e])],
                                                                     fastmath=_FAST)
                 builder.store(acc, accs[e])
@@ -623,8 +618,8 @@ def emit_lanes(typingctx, src, m_at, p_at, out, o, o_normals):
         vt = ir.VectorType(ir.FloatType(), size)
 
         def load(start, e, at):
-            ptr = builder.gep(sptr, [builder.add(start, ir.Constant(_I64, WIDTH * e + at))])
-            return builder.load(builder.bitcast(ptr, vt.as_pointer()), align=4)
+            return builder.load(_vector_at(builder, sptr, builder.add(start, ir.Constant(_I64, WIDTH * e + at)), vt),
+                                align=4)
 
         for at in range(0, WIDTH, size):
             m = [load(m_v, e, at) for e in range(12)]
