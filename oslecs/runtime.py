@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from systems.columns import aligned_zeros
 from systems.skinning import compact_influences, scratch_shape
 
 from .model import Model
@@ -89,7 +90,7 @@ class ModelRuntime:
             import numba
 
             shape = scratch_shape(self.num_palette, 2 * numba.config.NUMBA_NUM_THREADS)
-            self._skin_scratch = np.zeros(shape, np.float32)
+            self._skin_scratch = aligned_zeros(shape, np.float32)  # see systems.columns.ALIGN
         return self._skin_scratch
 
     def mask_id(self, mask) -> int:

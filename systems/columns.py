@@ -48,6 +48,28 @@ def column_specs(layers: int, joints: int, palette: int, vertices: int) -> dict:
     }
 
 
+#: Alignment in bytes of the arrays the kernels stream through: a cache line (and an AVX-512
+#: register). numpy aligns to 16 bytes, so a vector of 8 or 16 float32 in an array's row straddled
+#: two cache lines one time in two or every time, depending on where malloc put the array.
+ALIGN = 64
+
+
+def aligned_zeros(shape, dtype, align: int = ALIGN) -> np.ndarray:
+    """``np.zeros(shape, dtype)`` whose first element is ``align``-byte aligned (a C-contiguous view
+    into a slightly larger zeroed buffer: pages of it that are never written stay uncommitted).
+
+    Measured (Zen 3, AVX2): the skinning stage of 1,000 CesiumMan took 5.9-6.1 ms with its scratch
+    at 0 or 32 bytes past a cache line, 7.6-9.2 ms at 16 or 48; the ozz-like crowd 8.7-8.9 against
+    11.4-13.7 ms. Which one a process got depended on malloc: worlds "kept their own speed".
+    """
+    dtype = np.dtype(dtype)
+    shape = (shape,) if isinstance(shape, (int, np.integer)) else tuple(shape)
+    count = int(np.prod(shape, dtype=np.int64))
+    raw = np.zeros(count * dtype.itemsize + align, np.uint8)
+    skip = -raw.ctypes.data % align
+    return raw[skip: skip + count * dtype.itemsize].view(dtype).reshape(shape)
+
+
 @lru_cache(maxsize=256)
 def _checks(layers: int, joints: int, palette: int, vertices: int) -> dict:
     """name -> (shape, dtype) of :func:`column_specs`, once per table shape (``live`` runs per stage

@@ -103,8 +103,10 @@ SINGLE = 2 * RUN * WIDTH + 6 * RUN  # scratch of a single character's run
 def scratch_shape(palette: int, chunks: int) -> tuple:
     """Per-chunk scratch of :func:`skin_meshes`: a transposed palette block, a run of outputs, the
     last transposed column of each lane's two output streams, and a single character's run:
-    blended matrices, their transpose and its bind positions and normals."""
-    return (chunks, palette * 12 * LANES + 2 * NRM + 2 * WIDTH * LANES + SINGLE)
+    blended matrices, their transpose and its bind positions and normals. Each part and each chunk's
+    row is a whole number of 64-byte lines (of a scratch allocated aligned: systems.columns.ALIGN)."""
+    row = palette * 12 * LANES + 2 * NRM + 2 * WIDTH * LANES + SINGLE
+    return (chunks, -(-row // 16) * 16)
 
 
 # The kernel runs over blocks of LANES characters. A block's palette is stored transposed,

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from oslecs import World
+from systems.columns import ALIGN, aligned_zeros
 from systems.local_to_model import local_to_model
 from systems.skinning import skin_meshes
 from tests.npref import skin
@@ -35,3 +36,43 @@ def test_rest_pose_reproduces_bind_positions():
     world = World()
     world.spawn(model, 2)
     np.testing.assert_allclose(world.vertices(model)[1], model.mesh.positions, atol=1e-4)
+
+
+@pytest.mark.parametrize("shape, dtype", [((3, 5), np.float32), (7, np.int64), ((2, 3, 4), np.int8), ((0, 4), np.float32)])
+def test_aligned_zeros(shape, dtype):
+    a = aligned_zeros(shape, dtype)
+    assert a.shape == ((shape,) if isinstance(shape, int) else shape) and a.dtype == dtype
+    assert a.flags.c_contiguous and a.flags.writeable
+    assert a.size == 0 or a.ctypes.data % ALIGN == 0  # an empty view has no data to align
+    assert not a.any()
+    a[...] = 1  # the whole view is usable memory
+    assert a.all()
+
+
+def test_skinning_scratch_is_aligned_and_its_alignment_changes_nothing():
+    """The scratch's rows start on cache lines (a row 16 bytes past one made the stage 1.3-1.5x
+    slower on a Zen 3 host); the kernel's results must not depend on it."""
+    rng = np.random.default_rng(5)
+    model = random_model(11, joints=9, vertices=200, influences=4)
+    n = 37  # two blocks and a few single characters
+    world = World()
+    world.spawn(model, n)
+    table = world.table(model)
+    c = table.columns
+    j = model.skeleton.num_joints
+    c["local_translation"][:n] = rng.normal(size=(n, j, 3))
+    c["local_rotation"][:n] = random_quats(rng, n * j).reshape(n, j, 4)
+    local_to_model(table)
+    rt = table.runtime
+    scratch = rt.skin_scratch()
+    assert scratch.ctypes.data % ALIGN == 0 and scratch.strides[0] % ALIGN == 0
+    skin_meshes(table)
+    expected = c["vertices"][:n].copy(), c["normals"][:n].copy()
+    raw = np.zeros(scratch.size + 16, np.float32)
+    k = (16 - raw.ctypes.data) % ALIGN // 4  # 16 bytes past a line
+    rt._skin_scratch = raw[k: k + scratch.size].reshape(scratch.shape)
+    c["vertices"][:n] = np.nan
+    c["normals"][:n] = np.nan
+    skin_meshes(table)
+    np.testing.assert_array_equal(c["vertices"][:n], expected[0])
+    np.testing.assert_array_equal(c["normals"][:n], expected[1])
