@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from systems.columns import aligned_zeros
-from systems.skinning import compact_influences, scratch_shape
+from systems.skinning import compact_influences, scratch_shape, visit_order
 
 from .model import Model
 
@@ -27,6 +27,8 @@ class ModelRuntime:
     influence_joints : (V, K) int32, influence_weights : (V, K) float32
     skin_count : (V,) int32, skin_joints : (V, max(K, 4)) int32, skin_weights : (V, max(K, 4)) float32
         the same influences with the zero weights left out (:func:`systems.skinning.compact_influences`)
+    skin_visit : (V,) int32, the order a block of characters visits the vertices in
+        (:func:`systems.skinning.visit_order`)
     """
 
     def __init__(self, model: Model):
@@ -69,6 +71,7 @@ class ModelRuntime:
         self.influence_weights = np.ascontiguousarray(mesh.influence_weights)
         self.skin_count, self.skin_joints, self.skin_weights = compact_influences(self.influence_joints,
                                                                                    self.influence_weights)
+        self.skin_visit = visit_order(self.skin_count)
         self._skin_scratch = None
         self.num_vertices = mesh.num_vertices
         self.num_palette = len(self.palette_joints)

@@ -71,7 +71,8 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     tail = count % LANES
     singles = tail if tail <= (SINGLE_MAX_ALONE if count < LANES else SINGLE_MAX) else 0
     _skin(model, rows, singles, rt.palette_joints, rt.palette_inverse_bind,
-          rt.bind_positions, rt.bind_normals, rt.skin_count, rt.skin_joints, rt.skin_weights, rt.skin_scratch(),
+          rt.bind_positions, rt.bind_normals, rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights,
+          rt.skin_scratch(),
           verts.reshape(-1), normals.reshape(-1),
           STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE)
 
@@ -95,6 +96,22 @@ def compact_influences(joints, weights):
     cw[:, :k] = np.take_along_axis(weights, order, axis=1)
     cj[:, :k][~np.take_along_axis(nonzero, order, axis=1)] = 0
     return count, cj, cw
+
+
+def visit_order(count) -> np.ndarray:
+    """``(V,) int32``: the order in which a block visits its vertices: each run of RUN vertices
+    (``RUN * r`` to ``RUN * r + RUN - 1``) in order of influence count (stably).
+
+    A block's vertex code branches on the count (straight-line code for one to four influences);
+    in mesh order CesiumMan's counts (1-4: 14, 51, 22 and 13% of its vertices) change from vertex
+    to vertex and the branch is mispredicted. A run's vertices are computed into its staging area
+    in any order, so this changes no result. Measured (Zen 3, the stage alone, alternated in one
+    process, four runs each): 1,000 CesiumMan 1.05-1.06x faster, Fox 1.01-1.08x, the ozz-like crowd
+    (four influences everywhere: nothing to sort) 1.01-1.03x.
+    """
+    count = np.asarray(count)
+    run = np.arange(count.shape[0]) // RUN
+    return np.lexsort((count, run)).astype(np.int32)
 
 
 SINGLE = 2 * RUN * WIDTH + 6 * RUN  # scratch of a single character's run
@@ -203,8 +220,8 @@ def _first_unit(at, block_units):
 
 
 @njit(parallel=True, **JIT)
-def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals, count, joints, weights, scratch,
-          out_pos, out_nrm, stream):
+def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals, count, visit, joints, weights,
+          scratch, out_pos, out_nrm, stream):
     # the last `singles` characters are skinned one by one (_skin_single), the others in blocks
     n = (model.shape[0] if rows[0] < 0 else rows.shape[0]) - singles
     nv = positions.shape[0]  # out_pos, out_nrm: (model.shape[0] * 3 * nv,) float32, row after row
@@ -255,8 +272,9 @@ def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals
             for run in range(r0, r1):
                 v0 = run * RUN
                 nr = min(RUN, nv - v0)
-                for r in range(nr):
-                    v = v0 + r
+                for h in range(nr):  # in visit_order: r is where vertex v's outputs are staged
+                    v = visit[v0 + h]
+                    r = v - v0
                     skin_lanes(pal, count[v], joints, weights, v, positions[v, 0], positions[v, 1], positions[v, 2],
                                normals[v, 0], normals[v, 1], normals[v, 2], out, r * 3 * LANES, NRM + r * 3 * LANES)
                 if nr == RUN:

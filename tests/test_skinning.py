@@ -6,7 +6,7 @@ import pytest
 from oslecs import World
 from systems.columns import ALIGN, aligned_zeros
 from systems.local_to_model import local_to_model
-from systems.skinning import skin_meshes
+from systems.skinning import RUN, skin_meshes, visit_order
 from tests.npref import skin
 from tests.synth import random_model, random_quats
 
@@ -76,3 +76,16 @@ def test_skinning_scratch_is_aligned_and_its_alignment_changes_nothing():
     skin_meshes(table)
     np.testing.assert_array_equal(c["vertices"][:n], expected[0])
     np.testing.assert_array_equal(c["normals"][:n], expected[1])
+
+
+def test_visit_order_sorts_each_run_by_influence_count():
+    rng = np.random.default_rng(3)
+    count = rng.integers(0, 9, size=3 * RUN + 5).astype(np.int32)
+    visit = visit_order(count)
+    assert visit.dtype == np.int32 and sorted(visit) == list(range(count.shape[0]))
+    for start in range(0, count.shape[0], RUN):
+        part = visit[start: start + RUN]
+        assert set(part) == set(range(start, min(start + RUN, count.shape[0])))  # a run stays a run
+        assert np.all(np.diff(count[part]) >= 0)
+        ties = count[part][1:] == count[part][:-1]
+        assert np.all(np.diff(part)[ties] > 0)  # stable
