@@ -9,7 +9,7 @@ from ._quat import JIT
 from ._simd import (WIDTH, address, blend_rows, deinterleave3, emit_lanes, fma, interleave3, prefer_wide_vectors,
                     skin_lanes, store_fence, transpose16, transpose_stream)
 from .columns import live
-from .update_rate import ALL_ROWS, due_rows, row_of
+from .update_rate import ALL_ROWS, row_of, skin_rows
 
 #: Characters skinned together: one SIMD lane each (one AVX-512 / two AVX2 registers of float32).
 LANES = WIDTH
@@ -51,7 +51,8 @@ def skin_meshes(table, dt: float = 0.0) -> None:
 
     Rows whose ``skin_enabled (n,) int8`` is 0 (characters that will not be drawn) are skipped and
     keep their last skinned mesh; with every row enabled (the default) nothing is skipped. Only
-    the rows due this frame are skinned (:mod:`systems.update_rate`).
+    the rows due this frame, and the held rows whose placement moved, are skinned
+    (:func:`systems.update_rate.skin_rows`).
 
     Characters are skinned LANES at a time; the last few of a crowd (see SINGLE_MAX) one at a
     time, with the same arithmetic: a character's mesh does not depend on its row or its crowd.
@@ -60,7 +61,7 @@ def skin_meshes(table, dt: float = 0.0) -> None:
                                           "normals")
     rt = table.runtime
     n = verts.shape[0]
-    due = due_rows(table)
+    due = skin_rows(table)
     if due is ALL_ROWS:
         rows = ALL_ROWS if enabled.all() else np.flatnonzero(enabled).astype(np.int64)
     else:

@@ -7,9 +7,10 @@ Stage 0 (:func:`schedule_updates`) marks the due rows of the frame; the sampling
 effect, forward-kinematics and skinning stages then run on the due rows only (:func:`due_rows`).
 Clocks and fades advance for every row in every frame, so a due row is posed exactly as if it
 had been updated in every frame. A held row keeps its local pose, joint matrices and skinned
-mesh; when its placement has changed since they were made, :func:`move_held_poses` carries them
-along rigidly (``D = placement @ inverse(placement at the last update)``), so a held character
-that walks through the world moves every frame and only its pose is held.
+mesh; when its placement has changed since they were made, :func:`move_held_poses` carries its
+joint matrices along rigidly (``D = placement @ inverse(placement at the last update)``) and the
+skinning stage skins it anew from them (:func:`skin_rows`), so a held character that walks
+through the world moves every frame and only its pose is held.
 
 With every row at rate 1 (the default) nothing here runs and every stage takes all rows: results
 are exactly those of a world that never used this (``update_due`` is then 1 for every row).
@@ -21,7 +22,6 @@ import numpy as np
 from numba import njit, prange
 
 from ._quat import JIT
-from ._simd import WIDTH, deinterleave3, interleave3, prefer_wide_vectors
 from .columns import live
 
 #: The rows argument of a kernel meaning "every live row, in order".
@@ -55,6 +55,7 @@ def schedule_updates(table, dt: float = 0.0) -> None:
     rows = np.empty(table.count, np.int64)
     count = _schedule(every, table.entity[: table.count], frame, due, rows)
     table.due = (table.count, ALL_ROWS if count == table.count else rows[:count])
+    table.skin_due = None  # until move_held_poses adds the held rows that moved
 
 
 def due_rows(table):
@@ -63,6 +64,16 @@ def due_rows(table):
     if due is None or due[0] != table.count:
         return ALL_ROWS
     return due[1]
+
+
+def skin_rows(table):
+    """The rows the skinning stage skins this frame: the due rows and the held rows that
+    :func:`move_held_poses` moved (``ALL_ROWS`` or ``(m,) int64`` in order)."""
+    due = due_rows(table)
+    moved = getattr(table, "skin_due", None)
+    if due is ALL_ROWS or moved is None or moved[0] != table.count:
+        return due
+    return moved[1]
 
 
 @njit(**JIT)
@@ -81,22 +92,30 @@ def _schedule(every, entity, frame, due, rows):
 
 
 def move_held_poses(table, dt: float = 0.0) -> None:
-    """Stage 4c: carry each held row's joint matrices and skinned mesh along with its placement.
+    """Stage 4c: carry each held row's joint matrices along with its placement, to be skinned anew.
 
     For a row not due this frame whose ``placement`` differs from ``placement_posed`` (the one its
-    matrices were made with): ``D = placement @ inverse(placement_posed)``, then
-    ``model_matrices[j] = D @ model_matrices[j]``, vertices ``D @ v``, normals the unit
-    ``D[:3, :3] @ n`` (as the skinning stage treats its matrices; rows with skinning off keep
-    their mesh), and ``placement_posed = placement``. The result is the held pose at the current
-    placement: what forward kinematics and skinning of the held local pose would give, up to
-    rounding. Nothing runs when every row is due.
+    matrices were made with): ``D = placement @ inverse(placement_posed)``,
+    ``model_matrices[j] = D @ model_matrices[j]`` and ``placement_posed = placement``; the row is
+    added to the rows the skinning stage skins this frame (:func:`skin_rows`; a row with skinning
+    off keeps its mesh). The result is the held pose at the current placement: what forward
+    kinematics and skinning of the held local pose would give, up to rounding. Nothing runs when
+    every row is due.
+
+    Why skin anew rather than move the mesh (``D @ v``, which this stage did before): skinning
+    writes 24 bytes a vertex (non-temporal stores for large crowds), moving a mesh reads and
+    writes 48 through the caches. In a benchmark run on a Zen 3 host, crowds walking at reduced
+    rates were 1.14-1.22x *slower* than at full rate that way (CesiumMan, Fox; moving the held
+    half of 1,000 CesiumMan took 4.4 ms of an 8.2 ms frame, skinning all of them 6.1).
     """
     if due_rows(table) is ALL_ROWS:
         return
-    due, enabled, placement, posed, model, verts, normals = live(
-        table, "move_held_poses", "update_due", "skin_enabled", "placement", "placement_posed", "model_matrices",
-        "vertices", "normals")
-    _move_held(due, enabled, placement, posed, model, verts.reshape(-1), normals.reshape(-1), verts.shape[1])
+    due, placement, posed, model = live(table, "move_held_poses", "update_due", "placement", "placement_posed",
+                                        "model_matrices")
+    moved = np.empty(due.shape[0], np.int8)
+    rows = np.empty(due.shape[0], np.int64)
+    count = _move_held(due, placement, posed, model, moved, rows)
+    table.skin_due = (table.count, ALL_ROWS if count == table.count else rows[:count])
 
 
 @njit(inline="always", **JIT)
@@ -126,32 +145,12 @@ def _delta(p, q):
     return out
 
 
-@njit(inline="always", **JIT)
-def _rigid(d, work, normal):
-    """The WIDTH points ``work[:3 * WIDTH]`` (rows x, y, z) through ``d`` into ``work[3 * WIDTH:]``;
-    as directions, made unit length (zero stays zero), when ``normal``."""
-    o = 3 * WIDTH
-    for h in range(WIDTH):
-        x, y, z = work[h], work[WIDTH + h], work[2 * WIDTH + h]
-        px = d[0, 0] * x + d[0, 1] * y + d[0, 2] * z
-        py = d[1, 0] * x + d[1, 1] * y + d[1, 2] * z
-        pz = d[2, 0] * x + d[2, 1] * y + d[2, 2] * z
-        if normal:
-            length2 = px * px + py * py + pz * pz
-            inv = np.float32(1.0) / np.sqrt(length2) if length2 > np.float32(0.0) else np.float32(0.0)
-            px, py, pz = px * inv, py * inv, pz * inv
-        else:
-            px, py, pz = px + d[0, 3], py + d[1, 3], pz + d[2, 3]
-        work[o + h] = px
-        work[o + WIDTH + h] = py
-        work[o + 2 * WIDTH + h] = pz
-
-
 @njit(parallel=True, **JIT)
-def _move_held(due, enabled, placement, posed, model, verts, normals, nv):
-    # verts, normals: (n * 3 * nv,) float32, row after row; WIDTH points at a time, then the rest
+def _move_held(due, placement, posed, model, moved, rows):
+    """Move the held rows' matrices; ``moved[i]`` 1 for those it moved; ``rows[:count]``: the due
+    and the moved rows in order (returns ``count``)."""
     for i in prange(due.shape[0]):
-        prefer_wide_vectors()
+        moved[i] = 0
         if due[i]:
             continue
         same = True
@@ -168,26 +167,13 @@ def _move_held(due, enabled, placement, posed, model, verts, normals, nv):
                 for r in range(3):
                     model[i, j, r, c] = (d[r, 0] * x + d[r, 1] * y + d[r, 2] * z
                                          + (d[r, 3] if c == 3 else np.float32(0.0)))
-        if enabled[i]:
-            work = np.empty(6 * WIDTH, np.float32)
-            at = i * 3 * nv
-            full = nv // WIDTH
-            for arr, normal in ((verts, False), (normals, True)):
-                for run in range(full):
-                    deinterleave3(arr, at + 3 * WIDTH * run, work, 0)
-                    _rigid(d, work, normal)
-                    interleave3(work, 3 * WIDTH, arr, at + 3 * WIDTH * run)
-                rest = nv - WIDTH * full
-                if rest:
-                    for e in range(3 * WIDTH):
-                        work[e] = 0.0
-                    for h in range(rest):
-                        for c in range(3):
-                            work[c * WIDTH + h] = arr[at + 3 * (WIDTH * full + h) + c]
-                    _rigid(d, work, normal)
-                    for h in range(rest):
-                        for c in range(3):
-                            arr[at + 3 * (WIDTH * full + h) + c] = work[3 * WIDTH + c * WIDTH + h]
         for r in range(4):
             for c in range(4):
                 posed[i, r, c] = placement[i, r, c]
+        moved[i] = 1
+    count = 0
+    for i in range(due.shape[0]):
+        if due[i] or moved[i]:
+            rows[count] = i
+            count += 1
+    return count
