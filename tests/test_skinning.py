@@ -50,7 +50,7 @@ def test_aligned_zeros(shape, dtype):
 
 
 def test_skinning_scratch_is_aligned_and_its_alignment_changes_nothing():
-    """The scratch's rows start on cache lines (a row 16 bytes past one made the stage 1.3-1.5x
+    """The scratch's rows start on cache lines (a scratch 16 bytes past one made the stage 1.25-1.6x
     slower on a Zen 3 host); the kernel's results must not depend on it."""
     rng = np.random.default_rng(5)
     model = random_model(11, joints=9, vertices=200, influences=4)
