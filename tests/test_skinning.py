@@ -6,16 +6,14 @@ import pytest
 from oslecs import World
 from systems.columns import ALIGN, aligned_zeros
 from systems.local_to_model import local_to_model
-from systems.skinning import RUN, skin_meshes, visit_order
+from systems.skinning import LANES, RUN, SINGLE_MAX, skin_meshes, visit_order
 from tests.npref import skin
 from tests.synth import random_model, random_quats
 
 
-@pytest.mark.parametrize("influences", [1, 4, 8])
-def test_skinning_matches_numpy(influences):
-    rng = np.random.default_rng(influences)
-    model = random_model(influences, joints=8, vertices=60, influences=influences)
-    n = 4
+def _posed(model, n, seed):
+    """A table of ``n`` characters of ``model`` in random local poses, their joint matrices made."""
+    rng = np.random.default_rng(seed)
     world = World()
     world.spawn(model, n)
     table = world.table(model)
@@ -24,6 +22,14 @@ def test_skinning_matches_numpy(influences):
     c["local_translation"][:n] = rng.normal(size=(n, j, 3))
     c["local_rotation"][:n] = random_quats(rng, n * j).reshape(n, j, 4)
     local_to_model(table)
+    return table, c
+
+
+@pytest.mark.parametrize("influences", [1, 4, 8])
+def test_skinning_matches_numpy(influences):
+    model = random_model(influences, joints=8, vertices=60, influences=influences)
+    n = 4
+    table, c = _posed(model, n, influences)
     skin_meshes(table)
     for i in range(n):
         pos, nrm = skin(model.mesh, c["model_matrices"][i].astype(float))
@@ -52,17 +58,9 @@ def test_aligned_zeros(shape, dtype):
 def test_skinning_scratch_is_aligned_and_its_alignment_changes_nothing():
     """The scratch's rows start on cache lines (a scratch 16 bytes past one made the stage 1.25-1.6x
     slower on a Zen 3 host); the kernel's results must not depend on it."""
-    rng = np.random.default_rng(5)
     model = random_model(11, joints=9, vertices=200, influences=4)
-    n = 37  # two blocks and a few single characters
-    world = World()
-    world.spawn(model, n)
-    table = world.table(model)
-    c = table.columns
-    j = model.skeleton.num_joints
-    c["local_translation"][:n] = rng.normal(size=(n, j, 3))
-    c["local_rotation"][:n] = random_quats(rng, n * j).reshape(n, j, 4)
-    local_to_model(table)
+    n = 2 * LANES + SINGLE_MAX  # two blocks and single characters
+    table, c = _posed(model, n, 5)
     rt = table.runtime
     scratch = rt.skin_scratch()
     assert scratch.ctypes.data % ALIGN == 0 and scratch.strides[0] % ALIGN == 0
