@@ -10,8 +10,8 @@ output rows, with whole-cache-line non-temporal stores on x86 CPUs with AVX2 whe
 asks for them (stores that do not first read the line they overwrite: for outputs far larger
 than the caches, written and not read by the frame). Also here: :func:`store_fence` (after
 non-temporal stores), :func:`address` (an array's address, for alignment), :func:`store_line`
-(the benchmark's non-temporal fill) and :func:`prefer_wide_vectors` (512-bit vectors for the
-function it is called in); the skinning arithmetic as straight-line vector code,
+(the benchmark's non-temporal fill), :func:`prefer_wide_vectors` (512-bit vectors for the
+function it is called in) and :func:`align_stack` (a 64-byte aligned stack frame for it); the skinning arithmetic as straight-line vector code,
 :func:`skin_lanes` (one vertex of a block of 16 characters) and :func:`emit_lanes` (16 vertices of
 one character, from their blended matrices); for skinning one character with lane = vertex,
 :func:`blend_rows` (a vertex's blended matrix as one vector), :func:`transpose16`,
@@ -336,6 +336,33 @@ def prefer_wide_vectors(typingctx):
         try:  # llvmlite checks function attributes against a fixed list: add the string attribute as such
             set.add(builder.function.attributes, '"prefer-vector-width"="512"')
         except Exception:  # noqa: BLE001 (a different llvmlite: keep its default vector width)
+            pass
+        return context.get_dummy_value()
+
+    return types.void(), codegen
+
+
+@intrinsic
+def align_stack(typingctx):
+    """Make the function this is called in realign its stack frame to 64 bytes in its prologue
+    (LLVM ``"stackrealign"`` and ``alignstack(64)``). Emits no code where it is called; call it in
+    the body of a ``prange`` loop, as :func:`prefer_wide_vectors`.
+
+    Why: a kernel whose vector registers do not all fit spills some of them to its stack frame
+    with unaligned 32-byte stores and reloads them soon after. The frame is only as aligned as
+    the stack pointer the caller passed (16 bytes by the ABI), so depending on the depth of the
+    Python call that started the kernel, those slots straddled cache lines for the thread that
+    runs the first chunks, and the reloads waited for the stores. Measured (Zen 3, AVX2): the
+    skinning stage of 1,000 CesiumMan, called at 16 different Python call depths, took 9.8-10.4 ms
+    at one or two depths in each process and 5.6-5.9 at the others; with the realigned frame,
+    5.7-6.0 at every depth. The benchmark's "slow spells" and the 1.6x slower variants of the
+    kernel were this.
+    """
+    def codegen(context, builder, signature, args):
+        try:  # as in prefer_wide_vectors: llvmlite checks attributes against a fixed list
+            set.add(builder.function.attributes, '"stackrealign"')
+            builder.function.attributes.alignstack = 64
+        except Exception:  # noqa: BLE001 (a different llvmlite: keep the frame as the ABI gives it)
             pass
         return context.get_dummy_value()
 

@@ -6,8 +6,8 @@ import numpy as np
 from numba import njit, prange
 
 from ._quat import JIT
-from ._simd import (WIDTH, address, blend_rows, deinterleave3, emit_lanes, fma, interleave3, prefer_wide_vectors,
-                    skin_lanes, store_fence, transpose16, transpose_stream)
+from ._simd import (WIDTH, address, align_stack, blend_rows, deinterleave3, emit_lanes, fma, interleave3,
+                    prefer_wide_vectors, skin_lanes, store_fence, transpose16, transpose_stream)
 from .columns import live
 from .update_rate import ALL_ROWS, row_of, skin_rows
 
@@ -186,6 +186,7 @@ def _skin_single(pal, count, joints, weights, positions, normals, run, nv, work,
     vector code as a block's (:func:`systems._simd.emit_lanes`), then interleaved into the row.
     Bit for bit a block's result."""
     prefer_wide_vectors()  # as the blocks' loops: the same reciprocal square root as theirs
+    align_stack()
     v0 = run * RUN
     nr = min(RUN, nv - v0)
     acc, blended, bind = 0, RUN * WIDTH, 2 * RUN * WIDTH  # offsets in work
@@ -242,6 +243,7 @@ def _skin(model, rows, singles, palette_joints, inverse_bind, positions, normals
     pos_at, nrm_at = address(out_pos) >> 2, address(out_nrm) >> 2  # in floats (4-byte aligned arrays)
     for c in prange(chunks):
         prefer_wide_vectors()  # the 16-lane loops in one AVX-512 register, not two halves
+        align_stack()  # its vector spills at the same alignment whoever called the kernel
         work = scratch[c]
         pal = work[: npal * 12 * LANES].reshape((npal, 12 * LANES))
         out = work[npal * 12 * LANES: npal * 12 * LANES + 2 * NRM]

@@ -321,3 +321,28 @@ def test_prefer_wide_vectors_marks_the_function_it_is_called_in():
     scale(a)
     np.testing.assert_array_equal(a, 2.0)
     assert '"prefer-vector-width"="512"' in scale.inspect_llvm(scale.signatures[0])
+
+
+def test_align_stack_realigns_the_frame_of_the_function_it_is_called_in():
+    from numba import njit
+
+    from systems._simd import align_stack
+
+    @njit
+    def scale(a):
+        align_stack()
+        for i in range(a.shape[0]):
+            a[i] *= 2.0
+
+    @njit
+    def plain(a):
+        for i in range(a.shape[0]):
+            a[i] *= 2.0
+
+    a = np.ones(40, np.float32)
+    scale(a)
+    plain(a)
+    np.testing.assert_array_equal(a, 4.0)
+    ir = scale.inspect_llvm(scale.signatures[0])
+    assert '"stackrealign"' in ir and "alignstack(64)" in ir
+    assert "alignstack" not in plain.inspect_llvm(plain.signatures[0])
