@@ -362,7 +362,7 @@ def align_stack(typingctx):
         try:  # as in prefer_wide_vectors: llvmlite checks attributes against a fixed list
             set.add(builder.function.attributes, '"stackrealign"')
             builder.function.attributes.alignstack = 64
-        except Exception:  # noqa: BLE001 (a different llvmlite: keep the frame as the ABI gives it)
+        except Exception:  # noqa: BLE001, S110 (a different llvmlite: keep the frame as the ABI gives it)
             pass
         return context.get_dummy_value()
 
