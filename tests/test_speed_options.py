@@ -306,31 +306,18 @@ def test_code_for_older_cpus_gives_the_same_result(tmp_path, newest):
     np.testing.assert_allclose(np.load(out), here, rtol=0, atol=2e-6)
 
 
-def test_prefer_wide_vectors_marks_the_function_it_is_called_in():
+@pytest.mark.parametrize("mark, attributes", [("prefer_wide_vectors", ['"prefer-vector-width"="512"']),
+                                              ("align_stack", ['"stackrealign"', "alignstack(64)"])])
+def test_attribute_intrinsics_mark_the_function_they_are_called_in(mark, attributes):
     from numba import njit
 
-    from systems._simd import prefer_wide_vectors
+    from systems import _simd
+
+    marker = getattr(_simd, mark)
 
     @njit
     def scale(a):
-        prefer_wide_vectors()
-        for i in range(a.shape[0]):
-            a[i] *= 2.0
-
-    a = np.ones(40, np.float32)
-    scale(a)
-    np.testing.assert_array_equal(a, 2.0)
-    assert '"prefer-vector-width"="512"' in scale.inspect_llvm(scale.signatures[0])
-
-
-def test_align_stack_realigns_the_frame_of_the_function_it_is_called_in():
-    from numba import njit
-
-    from systems._simd import align_stack
-
-    @njit
-    def scale(a):
-        align_stack()
+        marker()
         for i in range(a.shape[0]):
             a[i] *= 2.0
 
@@ -343,6 +330,6 @@ def test_align_stack_realigns_the_frame_of_the_function_it_is_called_in():
     scale(a)
     plain(a)
     np.testing.assert_array_equal(a, 4.0)
-    ir = scale.inspect_llvm(scale.signatures[0])
-    assert '"stackrealign"' in ir and "alignstack(64)" in ir
-    assert "alignstack" not in plain.inspect_llvm(plain.signatures[0])
+    marked, unmarked = scale.inspect_llvm(scale.signatures[0]), plain.inspect_llvm(plain.signatures[0])
+    for attribute in attributes:
+        assert attribute in marked and attribute not in unmarked
