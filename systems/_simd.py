@@ -11,12 +11,12 @@ asks for them (stores that do not first read the line they overwrite: for output
 than the caches, written and not read by the frame). Also here: :func:`store_fence` (after
 non-temporal stores), :func:`address` (an array's address, for alignment), :func:`store_line`
 (the benchmark's non-temporal fill), :func:`prefer_wide_vectors` (512-bit vectors for the
-function it is called in) and :func:`align_stack` (a 64-byte aligned stack frame for it); the skinning arithmetic as straight-line vector code,
-:func:`skin_lanes` (one vertex of a block of 16 characters) and :func:`emit_lanes` (16 vertices of
-one character, from their blended matrices); for skinning one character with lane = vertex,
-:func:`blend_rows` (a vertex's blended matrix as one vector), :func:`transpose16`,
-:func:`interleave3` and :func:`deinterleave3` (x y z points to and from rows of 16), and
-:func:`fma` (one rounding, whatever LLVM would contract).
+function it is called in) and :func:`align_stack` (a 64-byte aligned stack frame for it); the
+skinning arithmetic as straight-line vector code, :func:`skin_lanes` (one vertex of a block of 16
+characters) and :func:`emit_lanes` (16 vertices of one character, from their blended matrices);
+for skinning one character with lane = vertex, :func:`blend_rows` (a vertex's blended matrix as
+one vector), :func:`transpose16`, :func:`interleave3` and :func:`deinterleave3` (x y z points to
+and from rows of 16), and :func:`fma` (one rounding, whatever LLVM would contract).
 
 A note for whoever edits this file: numba's on-disk cache of a kernel is keyed to the kernel's
 own source file, not to the helpers it inlines. After changing this module (or ``_quat.py``),

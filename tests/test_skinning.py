@@ -44,7 +44,8 @@ def test_rest_pose_reproduces_bind_positions():
     np.testing.assert_allclose(world.vertices(model)[1], model.mesh.positions, atol=1e-4)
 
 
-@pytest.mark.parametrize("shape, dtype", [((3, 5), np.float32), (7, np.int64), ((2, 3, 4), np.int8), ((0, 4), np.float32)])
+@pytest.mark.parametrize("shape, dtype", [((3, 5), np.float32), (7, np.int64), ((2, 3, 4), np.int8),
+                                          ((0, 4), np.float32)])
 def test_aligned_zeros(shape, dtype):
     a = aligned_zeros(shape, dtype)
     assert a.shape == ((shape,) if isinstance(shape, int) else shape) and a.dtype == dtype
