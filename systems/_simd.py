@@ -165,7 +165,7 @@ def _stream_lines(builder, cols, kept, dptr, optr, at, first, lanes, avx512):
     each rotated by ``r = s % 8`` (``vpermps``), and each half of the line is a blend of two of
     them, which two chosen by ``s >= 8``. (Storing the two columns side by side on the stack and
     loading the line back from between them made the stage 1.6x slower: loads that straddle two
-    stores wait for them.)
+    stores wait for them. Measured before the kernel's frame was aligned, :func:`align_stack`.)
     """
     i32 = ir.IntType(32)
     if avx512:
@@ -597,7 +597,8 @@ def skin_lanes(typingctx, pal, count, joints, weights, v, px, py, pz, qx, qy, qz
             _store_lanes(builder, _emit_ir(builder, m, p, q, vt), optr, o_v, on_v, at)
 
         # one to four influences: straight-line code for each count (a loop's exit, taken after a
-        # varying number of influences, was mispredicted: 1.4x slower for Fox's one or two)
+        # varying number of influences, was mispredicted: 1.4x slower for Fox's one or two;
+        # measured before the kernel's frame was aligned, align_stack)
         end = builder.append_basic_block("skin_lanes.end")
         other = builder.append_basic_block("skin_lanes.other")
         switch = builder.switch(k_v, other)
