@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
@@ -35,7 +37,7 @@ def advance_clocks(table, dt: float) -> None:
     when less than that many seconds of the clip are left to play.
     """
     dt = float(dt)
-    if not np.isfinite(dt):
+    if not math.isfinite(dt):
         raise ValueError(f"advance_clocks: dt must be a finite number of seconds, got {dt}")
     cols = live(table, "advance_clocks", "layer_clip", "layer_time", "layer_speed", "layer_mode", "layer_sync",
                 "layer_weight", "layer_fade_rate", "layer_weight_target", "layer_fade_out", "layer_sample_time")

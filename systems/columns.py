@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from functools import lru_cache
+from operator import is_
 
 import numpy as np
 
@@ -93,7 +94,7 @@ def live(table, stage: str, *names):
     cache = getattr(table, "_live_views", None)
     key = (stage, names)
     hit = cache.get(key) if cache is not None else None
-    if hit is not None and hit[0] == n and all(columns.get(name) is arr for name, arr in zip(names, hit[1])):
+    if hit is not None and hit[0] == n and all(map(is_, map(columns.get, names), hit[1])):  # no Python frames
         return hit[2]
     rt = table.runtime
     specs = _checks(columns["layer_clip"].shape[1], rt.num_joints, rt.num_palette, rt.num_vertices)

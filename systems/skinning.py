@@ -65,7 +65,7 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     n = verts.shape[0]
     due = skin_rows(table)
     if due is ALL_ROWS:
-        rows = ALL_ROWS if enabled.all() else np.flatnonzero(enabled).astype(np.int64)
+        rows = ALL_ROWS if _all_set(enabled) else np.flatnonzero(enabled).astype(np.int64)
     else:
         rows = due[enabled[due] != 0]
     count = n if rows is ALL_ROWS else rows.shape[0]
@@ -73,11 +73,18 @@ def skin_meshes(table, dt: float = 0.0) -> None:
         return
     tail = count % LANES
     singles = tail if tail <= (SINGLE_MAX_ALONE if count < LANES else SINGLE_MAX) else 0
-    _skin(model, rows, singles, get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
-          rt.bind_positions, rt.bind_normals, rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights,
-          rt.skin_scratch(),
-          verts.reshape(-1), normals.reshape(-1),
-          STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE)
+    _skin(model, rows, singles, get_num_threads(), rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions,
+          rt.bind_normals, rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), verts,
+          normals, STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE)
+
+
+@njit(**JIT)
+def _all_set(flags):
+    """Whether every element of ``flags`` is non-zero (numpy's ``all`` costs microseconds a call)."""
+    for k in range(flags.shape[0]):
+        if flags[k] == 0:
+            return False
+    return True
 
 
 def compact_influences(joints, weights):
@@ -217,10 +224,12 @@ def _first_run(at, block_runs):
 
 @njit(parallel=True, **JIT)
 def _skin(model, rows, singles, chunks, palette_joints, inverse_bind, positions, normals, count, visit, joints, weights,
-          scratch, out_pos, out_nrm, stream):
+          scratch, vertices, skinned_normals, stream):
     # the last `singles` characters are skinned one by one (_skin_single), the others in blocks
     n = (model.shape[0] if rows[0] < 0 else rows.shape[0]) - singles
-    nv = positions.shape[0]  # out_pos, out_nrm: (model.shape[0] * 3 * nv,) float32, row after row
+    nv = positions.shape[0]
+    out_pos = vertices.reshape(-1)  # (model.shape[0] * 3 * nv,) float32, row after row
+    out_nrm = skinned_normals.reshape(-1)
     npal = palette_joints.shape[0]
     blocks = (n + LANES - 1) // LANES
     chunks = min(chunks, scratch.shape[0])
