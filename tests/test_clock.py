@@ -76,3 +76,15 @@ def test_zero_instances_and_bad_dt():
     assert world.vertices(model).shape[0] == 0
     with pytest.raises(ApiError, match="dt"):
         world.step(float("nan"))
+
+
+@pytest.mark.parametrize("dt", [float("nan"), float("inf"), -float("inf")])
+def test_the_clock_stage_rejects_a_step_that_is_not_finite(dt):
+    model = clock_model(0.7)
+    world = World(layers=1)
+    world.spawn(model, 2, clip="c", time=0.2)
+    table = world.table(model)
+    time_before = table.columns["layer_time"][:2].copy()
+    with pytest.raises(ValueError, match="dt must be a finite number"):
+        advance_clocks(table, dt)
+    np.testing.assert_array_equal(table.columns["layer_time"][:2], time_before)  # nothing advanced
