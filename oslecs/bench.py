@@ -746,23 +746,29 @@ def _write(report: dict, out: Path) -> None:
     print(f"wrote {out}")
 
 
+def _check_counts(**counts) -> None:
+    """ApiError naming the first option whose ``(value, least)`` is below its least value."""
+    for name, (value, least) in counts.items():
+        if value < least:
+            raise ApiError(f"bench: --{name} must be >= {least}, got {value}")
+
+
 def run_from_args(args) -> int:
     from .bench_workloads import workloads
 
     if getattr(args, "propagation", False):
-        if args.characters < 1 or (args.frames or 60) < 1 or (args.warmup or 0) < 0:
-            raise ApiError("bench: --characters and --frames must be >= 1, --warmup >= 0")
-        report = bench_propagation(args.joints, characters=args.characters, frames=args.frames or 60,
+        frames = 60 if args.frames is None else args.frames
+        _check_counts(characters=(args.characters, 1), frames=(frames, 1), warmup=(args.warmup or 0, 0))
+        report = bench_propagation(args.joints, characters=args.characters, frames=frames,
                                    warmup=5 if args.warmup is None else args.warmup, seed=args.seed)
         print(format_propagation(report))
         _write(report, Path(args.out or "benchmarks/results/propagation.json"))
         return 0
     quick = args.quick
     sizes = args.sizes or list(QUICK_SIZES if quick else DEFAULT_SIZES)
-    frames = args.frames or (2 if quick else 20)
+    frames = args.frames if args.frames is not None else (2 if quick else 20)
     warmup = args.warmup if args.warmup is not None else (1 if quick else 3)
-    if any(n < 0 for n in sizes) or frames < 1 or warmup < 0:
-        raise ApiError("bench: sizes must be >= 0, --frames >= 1, --warmup >= 0")
+    _check_counts(sizes=(min(sizes), 0), frames=(frames, 1), warmup=(warmup, 0))
     model = None
     if args.model:
         from .formats import load

@@ -184,3 +184,18 @@ def test_bench_quick_default_is_synthetic(tmp_path):
     report = json.loads(out.read_text())
     assert [w["name"] for w in report["workloads"]] == ["ozz"]
     assert {t["target"] for t in report["targets"]}
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--sizes", "1", "--frames", "0"], "--frames must be >= 1, got 0"),  # 0 was taken as "the default"
+    (["--sizes", "1", "-3"], "--sizes must be >= 0, got -3"),
+    (["--sizes", "1", "--warmup", "-1"], "--warmup must be >= 0, got -1"),
+    (["--propagation", "--frames", "0"], "--frames must be >= 1, got 0"),
+    (["--propagation", "--characters", "0"], "--characters must be >= 1, got 0"),
+])
+def test_bench_rejects_counts_out_of_range_and_writes_nothing(tmp_path, capsys, argv, message):
+    out = tmp_path / "r.json"
+    assert main(["bench", "--quick", *argv, "--out", str(out), "--no-plot"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not list(tmp_path.iterdir())
