@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from systems.columns import column_specs
@@ -250,7 +252,7 @@ class World(LayerControl, AttachmentControl):
             dt = float(dt)
         except (TypeError, ValueError):
             raise ApiError(f"dt: expected a number of seconds, got {dt!r}") from None
-        if not np.isfinite(dt):
+        if not math.isfinite(dt):  # math, not numpy, for a float: 0.08 against 1.6 us a call
             raise ApiError(f"dt: expected a finite number of seconds, got {dt}")
         self.time += dt
         for table in self._frame_order():
