@@ -121,7 +121,8 @@ def move_held_poses(table, dt: float = 0.0) -> None:
 
 @njit(inline="always", **JIT)
 def _delta(p, q):
-    """``p @ inverse(q)`` for affine 4x4 ``p`` and ``q`` (float32), computed in float64: a 4x4 float32."""
+    """The 3x4 part of ``p @ inverse(q)`` for affine 4x4 ``p`` and ``q`` (float32), computed in
+    float64, as a 12-tuple of float32, row-major (no array: this runs per moved row and frame)."""
     a00, a01, a02 = float(q[0, 0]), float(q[0, 1]), float(q[0, 2])
     a10, a11, a12 = float(q[1, 0]), float(q[1, 1]), float(q[1, 2])
     a20, a21, a22 = float(q[2, 0]), float(q[2, 1]), float(q[2, 2])
@@ -131,19 +132,23 @@ def _delta(p, q):
     det = a00 * c00 + a01 * c10 + a02 * c20  # 0 only for a singular placement: the mesh was flat anyway
     if det == 0.0:
         det = 1.0
-    inv = np.empty((4, 4))
-    inv[0, 0], inv[0, 1], inv[0, 2] = c00 / det, c01 / det, c02 / det
-    inv[1, 0], inv[1, 1], inv[1, 2] = c10 / det, c11 / det, c12 / det
-    inv[2, 0], inv[2, 1], inv[2, 2] = c20 / det, c21 / det, c22 / det
-    for r in range(3):
-        inv[r, 3] = -(inv[r, 0] * q[0, 3] + inv[r, 1] * q[1, 3] + inv[r, 2] * q[2, 3])
-    out = np.zeros((4, 4), np.float32)
-    for r in range(3):
-        for c in range(4):
-            x = float(p[r, 0]) * inv[0, c] + float(p[r, 1]) * inv[1, c] + float(p[r, 2]) * inv[2, c]
-            out[r, c] = x + float(p[r, 3]) if c == 3 else x
-    out[3, 3] = 1.0
-    return out
+    i00, i01, i02 = c00 / det, c01 / det, c02 / det
+    i10, i11, i12 = c10 / det, c11 / det, c12 / det
+    i20, i21, i22 = c20 / det, c21 / det, c22 / det
+    inv0 = (i00, i01, i02, -(i00 * q[0, 3] + i01 * q[1, 3] + i02 * q[2, 3]))
+    inv1 = (i10, i11, i12, -(i10 * q[0, 3] + i11 * q[1, 3] + i12 * q[2, 3]))
+    inv2 = (i20, i21, i22, -(i20 * q[0, 3] + i21 * q[1, 3] + i22 * q[2, 3]))
+    return _delta_row(p, 0, inv0, inv1, inv2) + _delta_row(p, 1, inv0, inv1, inv2) + _delta_row(p, 2, inv0, inv1, inv2)
+
+
+@njit(inline="always", **JIT)
+def _delta_row(p, r, inv0, inv1, inv2):
+    """Row ``r`` of ``p @ inverse(q)`` (float32) from the rows of ``inverse(q)`` (4-tuples, float64)."""
+    p0, p1, p2 = float(p[r, 0]), float(p[r, 1]), float(p[r, 2])
+    return (np.float32(p0 * inv0[0] + p1 * inv1[0] + p2 * inv2[0]),
+            np.float32(p0 * inv0[1] + p1 * inv1[1] + p2 * inv2[1]),
+            np.float32(p0 * inv0[2] + p1 * inv1[2] + p2 * inv2[2]),
+            np.float32(p0 * inv0[3] + p1 * inv1[3] + p2 * inv2[3] + float(p[r, 3])))
 
 
 @njit(parallel=True, **JIT)
@@ -166,8 +171,8 @@ def _move_held(due, placement, posed, model, moved, rows):
             for c in range(4):
                 x, y, z = model[i, j, 0, c], model[i, j, 1, c], model[i, j, 2, c]
                 for r in range(3):
-                    model[i, j, r, c] = (d[r, 0] * x + d[r, 1] * y + d[r, 2] * z
-                                         + (d[r, 3] if c == 3 else np.float32(0.0)))
+                    model[i, j, r, c] = (d[4 * r] * x + d[4 * r + 1] * y + d[4 * r + 2] * z
+                                         + (d[4 * r + 3] if c == 3 else np.float32(0.0)))
         for r in range(4):
             for c in range(4):
                 posed[i, r, c] = placement[i, r, c]
