@@ -130,10 +130,11 @@ SINGLE = 2 * RUN * WIDTH + 6 * RUN  # scratch of a single character's run
 def scratch_shape(palette: int, chunks: int) -> tuple:
     """Per-chunk scratch of :func:`skin_meshes`: a transposed palette block (and four rows of slack
     for its transposes), a run of outputs, the last transposed column of each lane's two output
-    streams, and a single character's run: blended matrices, their transpose and its bind positions
-    and normals (or a block's matrices before they are transposed). Each part and each chunk's
+    streams, where each lane's output row starts (LANES int64), and a single character's run:
+    blended matrices, their transpose and its bind positions and normals (or a block's matrices
+    before they are transposed). The kernel allocates nothing of its own. Each part and each chunk's
     row is a whole number of 64-byte lines (of a scratch allocated aligned: systems.columns.ALIGN)."""
-    row = palette * 12 * LANES + 4 * LANES + 2 * NRM + 2 * WIDTH * LANES + SINGLE
+    row = palette * 12 * LANES + 4 * LANES + 2 * NRM + 2 * WIDTH * LANES + 2 * LANES + SINGLE
     return (chunks, -(-row // 16) * 16)
 
 
@@ -252,8 +253,9 @@ def _skin(model, rows, singles, chunks, palette_joints, inverse_bind, positions,
         out = work[pal_end: pal_end + 2 * NRM]
         carry_at = pal_end + 2 * NRM
         carry = work[carry_at: carry_at + 2 * WIDTH * LANES]  # positions, then normals: WIDTH per lane
-        single = work[carry_at + 2 * WIDTH * LANES:]
-        row_at = np.empty(LANES, np.int64)  # where each lane's row starts in out_pos / out_nrm
+        rows_at = carry_at + 2 * WIDTH * LANES
+        row_at = work[rows_at: rows_at + 2 * LANES].view(np.int64)  # where each lane's row starts in out_pos
+        single = work[rows_at + 2 * LANES:]
         built = -1
         g = _first_run(c * cost // chunks, block_runs)
         g_end = _first_run((c + 1) * cost // chunks, block_runs)
