@@ -1,0 +1,109 @@
+"""The per-frame kernels allocate nothing: their compiled code (numba's LLVM IR) calls no allocator.
+
+Every compiled function of the frame's modules that a frame of a world using every stage
+(update rates with held rows that move, pose sharing, a pre- and a post-effect, a prop attached
+to a joint) compiled is compiled again here without the on-disk cache (code loaded from the
+cache cannot be inspected) and its IR searched for calls to numba's allocators. Arrays made in a
+kernel's loop would show as such calls; the stages' Python sides allocate what the kernels need.
+"""
+
+import re
+import warnings
+
+import numpy as np
+from numba import njit
+from numba.core.dispatcher import Dispatcher
+
+import oslecs.attachments
+import systems.blending
+import systems.clock
+import systems.effects
+import systems.local_to_model
+import systems.pose_sharing
+import systems.sampling
+import systems.skinning
+import systems.update_rate
+from oslecs import World
+from tests.synth import random_model
+
+MODULES = (systems.update_rate, systems.clock, systems.pose_sharing, systems.sampling, systems.blending,
+           systems.local_to_model, systems.skinning, oslecs.attachments)
+ALLOCATOR = re.compile(r"call [^\n]*@\"?(NRT_MemInfo_alloc\w*|NRT_MemInfo_new\w*|NRT_Allocate\w*)")
+
+
+def _run_every_stage():
+    person, prop = random_model(3, joints=9, vertices=53), random_model(4, joints=2, vertices=8)
+    world = World(layers=2)
+    ids = world.spawn(person, 2 * 16 + 3, clip="c0")  # two blocks and single characters in skinning
+    world.set_update_rate(ids, np.where(np.arange(len(ids)) % 3 == 0, 2, 1))  # held rows, moved below
+    world.set_pose_sharing(ids[:12], 0.5)
+    world.add_effect(ids, "lean", ["j2"], angle=10.0)
+    world.add_effect(ids, "look_at", ["j4"], target=[0.0, 1.0, 5.0])
+    world.attach(world.spawn(prop, 3), ids[:3], "j5")
+    placement = world.table(person).columns["placement"]
+    for _ in range(4):
+        placement[: len(ids), 0, 3] += 0.1
+        world.step(1 / 30)
+    return world
+
+
+def _kernels():
+    """(name, dispatcher) of every function of MODULES and every effect kernel compiled so far."""
+    found = {}
+    for module in MODULES:
+        for name, obj in vars(module).items():
+            if isinstance(obj, Dispatcher) and obj.signatures and obj.py_func.__module__ == module.__name__:
+                found[f"{module.__name__}.{name}"] = obj
+    for pre, post in systems.effects._BY_FUNCTION.values():
+        for kernel in (pre, post):
+            if kernel.signatures:
+                found[f"systems.effects.{kernel.py_func.__name__}({id(kernel):x})"] = kernel
+    return found
+
+
+def _ir(dispatcher, signature) -> str:
+    """LLVM IR of ``dispatcher`` for ``signature`` and of what it links (its parallel loops' bodies)."""
+    library = dispatcher.overloads[signature].library
+    if getattr(library, "_disable_inspection", False):  # loaded from numba's cache: compile it here
+        options = {k: v for k, v in dispatcher.targetoptions.items() if k not in ("cache", "nopython")}
+        library = njit(signature, **options)(dispatcher.py_func).overloads[signature].library
+    texts, todo, seen = [], [library], set()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a linked function loaded from the cache: it is checked on its own
+        while todo:
+            library = todo.pop()
+            if id(library) in seen:
+                continue
+            seen.add(id(library))
+            texts.append(library.get_llvm_str())
+            todo.extend(getattr(library, "_linking_libraries", ()))
+    return "\n".join(texts)
+
+
+def test_the_frames_kernels_call_no_allocator():
+    _run_every_stage()
+    allocating, checked = {}, set()
+    while True:  # compiling a kernel afresh compiles the functions it calls (their signatures appear)
+        todo = {(name, sig) for name, d in _kernels().items() for sig in d.signatures} - checked
+        if not todo:
+            break
+        kernels = _kernels()
+        for name, signature in sorted(todo, key=str):
+            checked.add((name, signature))
+            dispatcher = kernels[name]
+            ir = _ir(dispatcher, signature)
+            # the code itself was read, not a stub (numba returns one for code loaded from its cache)
+            assert re.search(rf"define [^\n]*{dispatcher.py_func.__name__}", ir), name
+            if dispatcher.targetoptions.get("parallel"):
+                assert "__numba_parfor_gufunc" in ir, name  # and its parallel loop's body
+            calls = ALLOCATOR.findall(ir)
+            if calls:
+                allocating[name] = sorted(set(calls))
+    names = {name for name, _ in checked}
+    expected = {"systems.sampling._sample", "systems.blending._blend", "systems.clock._advance",
+                "systems.local_to_model._fk", "systems.skinning._skin", "systems.skinning._skin_single",
+                "systems.update_rate._schedule", "systems.update_rate._move_held", "systems.pose_sharing._group",
+                "systems.pose_sharing._copy", "oslecs.attachments._place"}
+    assert expected <= names, expected - names
+    assert sum(name.startswith("systems.effects.") for name in names) >= 2  # apply_pre, apply_post
+    assert not allocating
