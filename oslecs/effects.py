@@ -453,5 +453,12 @@ def local_axes(skeleton, joints, axis) -> np.ndarray:
     return a / n
 
 
-# The library needs the names above; importing it last keeps one public module for users.
-from .effects_library import BUILTIN_EFFECTS  # noqa: E402
+def __getattr__(name):
+    # BUILTIN_EFFECTS lives in the library, which imports the names above: fetched on first use,
+    # so that either module can be imported first (an import at the end made the library fail to
+    # import on its own: a circular import).
+    if name == "BUILTIN_EFFECTS":
+        from .effects_library import BUILTIN_EFFECTS
+
+        return BUILTIN_EFFECTS
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

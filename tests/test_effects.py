@@ -3,6 +3,8 @@ post-effect partial propagation, seeded crowds, despawn, user kinds and bad inpu
 
 import importlib.util
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -587,3 +589,12 @@ def test_the_library_is_documented():
     for kind in BUILTIN_EFFECTS.values():
         assert kind.doc and all(p.unit and p.doc for p in kind.params)
         assert kind.name in kind.describe()
+
+
+@pytest.mark.parametrize("module", ["oslecs.effects_library", "oslecs.effects"])
+def test_either_effect_module_imports_first(module):
+    """In a fresh interpreter (importing the library first once failed: a circular import)."""
+    code = f"import {module}\nfrom oslecs.effects import BUILTIN_EFFECTS\nassert 'lean' in BUILTIN_EFFECTS"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert run.returncode == 0, run.stderr
