@@ -77,7 +77,7 @@ import inspect
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 from numba import njit
@@ -451,6 +451,9 @@ def local_axes(skeleton, joints, axis) -> np.ndarray:
     if np.any(n == 0):
         raise ApiError("effect axis: must not be the zero vector")
     return a / n
+
+
+BUILTIN_EFFECTS: Mapping[str, EffectKind]  # declared only: given by __getattr__ below
 
 
 def __getattr__(name):

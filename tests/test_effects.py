@@ -595,6 +595,6 @@ def test_the_library_is_documented():
 def test_either_effect_module_imports_first(module):
     """In a fresh interpreter (importing the library first once failed: a circular import)."""
     code = f"import {module}\nfrom oslecs.effects import BUILTIN_EFFECTS\nassert 'lean' in BUILTIN_EFFECTS"
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, check=False,
                          cwd=Path(__file__).resolve().parents[1])
     assert run.returncode == 0, run.stderr
