@@ -1,8 +1,8 @@
 """The per-frame kernels allocate nothing: their compiled code (numba's LLVM IR) calls no allocator.
 
 Every compiled function of the frame's modules that a frame of a world using every stage
-(update rates with held rows that move, pose sharing, a pre- and a post-effect, a prop attached
-to a joint) compiled is compiled again here without the on-disk cache (code loaded from the
+(update rates with held rows that move, pose sharing, every built-in effect, a prop attached to
+a joint) compiled is compiled again here without the on-disk cache (code loaded from the
 cache cannot be inspected) and its IR searched for calls to numba's allocators. Arrays made in a
 kernel's loop would show as such calls; the stages' Python sides allocate what the kernels need.
 """
@@ -15,6 +15,7 @@ from numba import njit
 from numba.core.dispatcher import Dispatcher
 
 import oslecs.attachments
+import oslecs.effects_library
 import systems.blending
 import systems.clock
 import systems.effects
@@ -24,10 +25,11 @@ import systems.sampling
 import systems.skinning
 import systems.update_rate
 from oslecs import World
+from oslecs.effects import BUILTIN_EFFECTS
 from tests.synth import random_model
 
 MODULES = (systems.update_rate, systems.clock, systems.pose_sharing, systems.sampling, systems.blending,
-           systems.local_to_model, systems.skinning, oslecs.attachments)
+           systems.local_to_model, systems.skinning, oslecs.attachments, oslecs.effects_library)
 ALLOCATOR = re.compile(r"call [^\n]*@\"?(NRT_MemInfo_alloc\w*|NRT_MemInfo_new\w*|NRT_Allocate\w*)")
 
 
@@ -37,8 +39,8 @@ def _run_every_stage():
     ids = world.spawn(person, 2 * 16 + 3, clip="c0")  # two blocks and single characters in skinning
     world.set_update_rate(ids, np.where(np.arange(len(ids)) % 3 == 0, 2, 1))  # held rows, moved below
     world.set_pose_sharing(ids[:12], 0.5)
-    world.add_effect(ids, "lean", ["j2"], angle=10.0)
-    world.add_effect(ids, "look_at", ["j4"], target=[0.0, 1.0, 5.0])
+    for joint, kind in enumerate(BUILTIN_EFFECTS, start=2):  # every built-in effect, pre and post
+        world.add_effect(ids, kind, [f"j{joint}"])
     world.attach(world.spawn(prop, 3), ids[:3], "j5")
     placement = world.table(person).columns["placement"]
     for _ in range(4):
@@ -104,6 +106,7 @@ def test_the_frames_kernels_call_no_allocator():
                 "systems.local_to_model._fk", "systems.skinning._skin", "systems.skinning._skin_single",
                 "systems.update_rate._schedule", "systems.update_rate._move_held", "systems.pose_sharing._group",
                 "systems.pose_sharing._copy", "oslecs.attachments._place"}
+    expected |= {f"oslecs.effects_library.{kind.function.py_func.__name__}" for kind in BUILTIN_EFFECTS.values()}
     assert expected <= names, expected - names
     assert sum(name.startswith("systems.effects.") for name in names) >= 2  # apply_pre, apply_post
     assert not allocating
