@@ -86,10 +86,10 @@ def test_the_frames_kernels_call_no_allocator():
     _run_every_stage()
     allocating, checked = {}, set()
     while True:  # compiling a kernel afresh compiles the functions it calls (their signatures appear)
-        todo = {(name, sig) for name, d in _kernels().items() for sig in d.signatures} - checked
+        kernels = _kernels()
+        todo = {(name, sig) for name, d in kernels.items() for sig in d.signatures} - checked
         if not todo:
             break
-        kernels = _kernels()
         for name, signature in sorted(todo, key=str):
             checked.add((name, signature))
             dispatcher = kernels[name]
