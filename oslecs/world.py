@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from systems.columns import column_specs
+from systems.columns import Columns, column_specs
 from systems.pose_sharing import shared_count
 from systems.schedule import FRAME
 
@@ -30,7 +30,7 @@ class Table:
         Number of live rows.
     layers : int
         Animation layers per row (grows on demand).
-    columns : dict of str to ndarray
+    columns : systems.columns.Columns (a dict of str to ndarray)
         Each column has the instance axis first and ``capacity`` rows.
     entity : (capacity,) int64
         Entity id of each row.
@@ -42,7 +42,7 @@ class Table:
         self.count = 0
         self.layers = layers
         self.capacity = 0
-        self.columns = {}
+        self.columns = Columns()
         self.entity = np.zeros(0, np.int64)
         self.effects = []  # effect groups (oslecs.effects.EffectGroup), applied in this order
         self.time = 0.0  # world time in seconds, as of the last step
@@ -59,7 +59,7 @@ class Table:
 
     def _allocate(self, capacity: int, layers: int) -> dict:
         # np.zeros: pages of unused capacity stay uncommitted; only non-zero initial values are written
-        cols = {}
+        cols = Columns()
         for name, (shape, dtype, fill) in self._specs(layers).items():
             arr = cols[name] = np.zeros((capacity,) + shape, dtype=dtype)
             if fill is None:
@@ -91,7 +91,8 @@ class Table:
 
     def view(self, start: int, stop: int) -> "TableView":
         """Rows ``start:stop`` as a table the stages can run on."""
-        return TableView(self.runtime, {k: v[start:stop] for k, v in self.columns.items()}, stop - start, self.time)
+        return TableView(self.runtime, Columns({k: v[start:stop] for k, v in self.columns.items()}), stop - start,
+                         self.time)
 
 
 class TableView:

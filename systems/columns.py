@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from functools import lru_cache
+from itertools import count as _counter
 from operator import is_
 
 import numpy as np
@@ -79,6 +80,68 @@ def _checks(layers: int, joints: int, palette: int, vertices: int) -> dict:
             column_specs(layers, joints, palette, vertices).items()}
 
 
+_STAMPS = _counter(1)  # every change of every Columns gets a stamp never used before
+
+
+class Columns(dict):
+    """A table's columns (name -> array): a dict that stamps itself afresh whenever an entry is set,
+    replaced or removed, so that :func:`live` sees in one comparison that none was.
+
+    The stamps come from one process-wide counter: a new Columns never shows a stamp another one
+    had. (Changing an array in place, its values, is not a change of the dict.)
+    """
+
+    __slots__ = ("stamp",)
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.stamp = next(_STAMPS)
+
+    def _changed(self):
+        self.stamp = next(_STAMPS)
+
+    def __setitem__(self, key, value):
+        super().__setitem__(key, value)
+        self._changed()
+
+    def __delitem__(self, key):
+        super().__delitem__(key)
+        self._changed()
+
+    def __ior__(self, other):
+        super().__ior__(other)
+        self._changed()
+        return self
+
+    def update(self, *args, **kwargs):
+        super().update(*args, **kwargs)
+        self._changed()
+
+    def setdefault(self, key, default=None):
+        if key not in self:
+            self[key] = default
+        return self[key]
+
+    def pop(self, *args):
+        try:
+            return super().pop(*args)
+        finally:
+            self._changed()
+
+    def popitem(self):
+        try:
+            return super().popitem()
+        finally:
+            self._changed()
+
+    def clear(self):
+        super().clear()
+        self._changed()
+
+    def __reduce__(self):  # a copy (pickled, or copy.copy) is a new dict: a new stamp
+        return (Columns, (dict(self),))
+
+
 def live(table, stage: str, *names):
     """The live rows ``[:table.count]`` of the named columns (a tuple of views), after checking
     what a kernel assumes.
@@ -87,15 +150,21 @@ def live(table, stage: str, *names):
     fewer rows than ``table.count``, or is not C-contiguous. The views are kept on the table and
     given again while its count and those column arrays stay the same (the checks and slicing
     cost a small crowd's stage a few microseconds per frame); a column replaced in
-    ``table.columns`` is checked afresh.
+    ``table.columns`` is checked afresh. With ``table.columns`` a :class:`Columns` (a world's
+    tables), "the same" is one comparison of its stamp (0.6 against 1.8 us for ten columns,
+    measured); with a plain dict, each array is compared.
     """
     n = table.count
     columns = table.columns
     cache = getattr(table, "_live_views", None)
-    key = (stage, names)
-    hit = cache.get(key) if cache is not None else None
-    if hit is not None and hit[0] == n and all(map(is_, map(columns.get, names), hit[1])):  # no Python frames
-        return hit[2]
+    hit = cache.get(stage) if cache is not None else None
+    if hit is not None and hit[0] == n and hit[1] == names:
+        stamp = getattr(columns, "stamp", None)
+        if stamp is not None:
+            if hit[2] == stamp:
+                return hit[4]
+        elif all(map(is_, map(columns.get, names), hit[3])):  # no Python frames
+            return hit[4]
     rt = table.runtime
     specs = _checks(columns["layer_clip"].shape[1], rt.num_joints, rt.num_palette, rt.num_vertices)
     arrays = []
@@ -114,5 +183,5 @@ def live(table, stage: str, *names):
             table._live_views = cache = {}
         except AttributeError:  # a table object that takes no attributes: nothing kept
             return views
-    cache[key] = (n, tuple(arrays), views)
+    cache[stage] = (n, names, getattr(columns, "stamp", None), tuple(arrays), views)
     return views

@@ -67,3 +67,73 @@ def test_live_views_are_kept_until_the_count_or_a_column_changes():
     table.columns["vertices"] = table.columns["vertices"].astype(np.float64)
     with pytest.raises(ValueError, match="test: column 'vertices'"):
         live(table, "test", "layer_time", "vertices")
+
+
+def _mutations():
+    """Each way to change a dict's entries, as ``(name, change(columns, spare_array))``."""
+    return [
+        ("setitem", lambda c, a: c.__setitem__("vertices", a)),
+        ("update", lambda c, a: c.update(vertices=a)),
+        ("ior", lambda c, a: c.__ior__({"vertices": a})),
+        ("setdefault", lambda c, a: (c.pop("vertices"), c.setdefault("vertices", a))),
+        ("delitem", lambda c, a: (c.__delitem__("vertices"), dict.__setitem__(c, "vertices", a))),
+        ("pop", lambda c, a: (c.pop("vertices"), dict.__setitem__(c, "vertices", a))),
+        ("popitem", lambda c, a: (dict.__setitem__(c, *c.popitem()), dict.__setitem__(c, "vertices", a))),
+        ("clear", lambda c, a: (saved := dict(c), c.clear(), dict.update(c, saved), dict.__setitem__(c, "vertices", a))),
+    ]
+
+
+@pytest.mark.parametrize("name, change", _mutations(), ids=[m[0] for m in _mutations()])
+def test_live_sees_every_change_of_a_world_tables_columns(name, change):
+    # a world's table keeps its columns in a systems.columns.Columns, whose stamp live() compares
+    # instead of each array: every way of changing the dict must give it a new stamp
+    from systems.columns import Columns, live
+
+    model = random_model(2)
+    world = World()
+    world.spawn(model, 3, clip="c0")
+    table = world.table(model)
+    assert isinstance(table.columns, Columns)
+    first = live(table, "test", "layer_time", "vertices")
+    assert live(table, "test", "layer_time", "vertices") is first
+    stamp = table.columns.stamp
+    change(table.columns, table.columns["vertices"].astype(np.float64))
+    assert table.columns.stamp != stamp
+    with pytest.raises(ValueError, match="test: column 'vertices'"):
+        live(table, "test", "layer_time", "vertices")
+
+
+def test_live_of_new_or_copied_columns_checks_afresh():
+    import copy
+    import pickle
+
+    from systems.columns import Columns, live
+
+    model = random_model(2)
+    world = World()
+    world.spawn(model, 3, clip="c0")
+    table = world.table(model)
+    first = live(table, "test", "layer_time", "vertices")
+    # a whole new dict, a copy and a pickled one: stamps never seen before, so each is checked
+    for make in (lambda c: Columns(c), copy.copy, lambda c: pickle.loads(pickle.dumps(c))):
+        old = table.columns
+        table.columns = make(old)
+        assert isinstance(table.columns, Columns) and table.columns.stamp != old.stamp
+        table.columns["vertices"] = old["vertices"].astype(np.float64)
+        dict.__setitem__(table.columns, "vertices", old["vertices"].astype(np.float64))  # behind its back
+        with pytest.raises(ValueError, match="test: column 'vertices'"):
+            live(table, "test", "layer_time", "vertices")
+        table.columns = old
+        assert live(table, "test", "layer_time", "vertices") is first  # the old dict, unchanged
+    # a plain dict (a table object of a test, say): each array is compared
+    table.columns = dict(table.columns)
+    assert live(table, "test", "layer_time", "vertices") is first  # the same arrays
+    table.columns["vertices"] = table.columns["vertices"].astype(np.float64)
+    with pytest.raises(ValueError, match="test: column 'vertices'"):
+        live(table, "test", "layer_time", "vertices")
+    # the same stage name asking for other columns
+    table.columns = Columns(world.table(model).columns)
+    table.columns["vertices"] = table.columns["vertices"].astype(np.float32)
+    a = live(table, "test", "layer_time")
+    b = live(table, "test", "layer_time", "normals")
+    assert len(a) == 1 and len(b) == 2 and b[1].shape == (3, model.mesh.num_vertices, 3)
