@@ -587,8 +587,25 @@ def plot(report: dict, path) -> None:
 
 
 def _machine() -> dict:
-    return {"platform": platform.platform(), "cpu": _cpu_model(), "cpus": os.cpu_count(),
+    return {"platform": platform.platform(), "cpu": _cpu_model(), "cpus": os.cpu_count(), **_code_target(),
             "python": platform.python_version(), "numba_threads": _numba_threads()}
+
+
+def _code_target() -> dict:
+    """What numba compiles for: LLVM's name of the CPU (``znver3``, ``znver4``, ``skylake-avx512``:
+    "AMD EPYC" alone names both Zen 3 and Zen 4) and the widest vector instructions the kernels use
+    (systems._simd: AVX-512 registers hold a block's 16 lanes, AVX2 two halves)."""
+    import llvmlite.binding as llvm
+    import numba
+
+    name = numba.config.CPU_NAME or llvm.get_host_cpu_name()
+    if numba.config.CPU_FEATURES:
+        flags = {f[1:]: f[0] == "+" for f in numba.config.CPU_FEATURES.split(",") if len(f) > 1}
+    else:
+        flags = dict(llvm.get_host_cpu_features())
+    vector = "AVX-512" if flags.get("avx512f") else "AVX2" if flags.get("avx2") else "no AVX2"
+    return {"cpu_target": name, "vector_isa": vector}
+
 
 _CORE = (  # name, parent, offset (metres, +Y up, +Z forward): 19 joints
     ("Hips", None, (0, 1.0, 0)), ("Spine", "Hips", (0, 0.12, 0)), ("Chest", "Spine", (0, 0.25, 0)),

@@ -133,11 +133,17 @@ def _targets(report) -> list:
     return ["### targets", ""] + _table(["target", "value", ""], rows) + [""]
 
 
+def _target(machine: dict) -> str:
+    """`` (znver4, AVX-512)``: what the code was compiled for (reports from before it was recorded: "")."""
+    parts = [machine[k] for k in ("cpu_target", "vector_isa") if machine.get(k)]
+    return f" ({', '.join(parts)})" if parts else ""
+
+
 def markdown(report: dict) -> str:
     m = report.get("machine", {})
     th = m.get("numba_threads", {})
     head = (f"Command: `{report.get('command') or 'oslecs bench'}`; {report.get('frames')} frames after "
-            f"{report.get('warmup')} warm-up, medians. Machine: {m.get('cpu')}, {m.get('cpus')} CPUs, numba "
+            f"{report.get('warmup')} warm-up, medians. Machine: {m.get('cpu')}{_target(m)}, {m.get('cpus')} CPUs, numba "
             f"{th.get('threads')} threads ({th.get('layer')}); load average "
             f"{_f(report.get('load_average_start'), 2)} at the start, {_f(report.get('load_average_end'), 2)} at the end.")
     lines = [head, ""]

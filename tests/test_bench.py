@@ -1,6 +1,8 @@
 """The benchmark harness runs end to end and writes its JSON and plot (timings are not asserted)."""
 
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -184,6 +186,17 @@ def test_bench_quick_default_is_synthetic(tmp_path):
     report = json.loads(out.read_text())
     assert [w["name"] for w in report["workloads"]] == ["ozz"]
     assert {t["target"] for t in report["targets"]}
+    # what the code was compiled for ("AMD EPYC" names Zen 3 and Zen 4 alike), in the JSON and the tables
+    machine = report["machine"]
+    assert machine["cpu_target"] and machine["vector_isa"] in ("AVX-512", "AVX2", "no AVX2")
+    assert f"({machine['cpu_target']}, {machine['vector_isa']})" in out.with_suffix(".md").read_text()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file() and not os.environ.get("NUMBA_CPU_NAME") and not os.environ.get("NUMBA_CPU_FEATURES"):
+        flags = next((line.split(":", 1)[1].split() for line in cpuinfo.read_text().splitlines()
+                      if line.startswith("flags")), None)
+        if flags is not None:  # x86: the kernels' vector width agrees with what the kernel reports
+            want = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
+            assert machine["vector_isa"] == want
 
 
 @pytest.mark.parametrize("argv, message", [
