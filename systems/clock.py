@@ -15,6 +15,12 @@ LOOP, ONCE, PINGPONG = 0, 1, 2
 MODES = {"loop": LOOP, "once": ONCE, "pingpong": PINGPONG}
 #: Phase-sync groups per character are numbered 0 .. MAX_SYNC_GROUPS - 1.
 MAX_SYNC_GROUPS = 8
+#: Tables of at most this many rows advance their clocks on one thread. A row's clocks cost tens of
+#: nanoseconds and a parallel region microseconds: measured (Zen 4, the stage in frames of Fox, two
+#: layers, 200 frames of each kernel alternated), 1 row 6.2 us parallel against 2.1 on one thread,
+#: 34 rows 9.2 against 7.6, 64 rows 6.8 against 7.2, 100 rows 9.5 against 10.6. The same code runs
+#: for every row either way (bit for bit the same results).
+SERIAL_MAX = 64
 
 
 def advance_clocks(table, dt: float) -> None:
@@ -41,7 +47,8 @@ def advance_clocks(table, dt: float) -> None:
         raise ValueError(f"advance_clocks: dt must be a finite number of seconds, got {dt}")
     cols = live(table, "advance_clocks", "layer_clip", "layer_time", "layer_speed", "layer_mode", "layer_sync",
                 "layer_weight", "layer_fade_rate", "layer_weight_target", "layer_fade_out", "layer_sample_time")
-    _advance(*cols[:-1], table.runtime.durations, dt, cols[-1])
+    kernel = _advance_serial if cols[0].shape[0] <= SERIAL_MAX else _advance
+    kernel(*cols[:-1], table.runtime.durations, dt, cols[-1])
 
 
 @njit(inline="always", **JIT)
@@ -61,80 +68,92 @@ def _wrap(t, dur, mode):
     return t, t
 
 
-@njit(parallel=True, **JIT)
-def _advance(clip, time, speed, mode, sync, weight, fade_rate, target, fade_out, durations, dt, sample_time):
-    n, layers = clip.shape
-    for i in prange(n):
-        # weights and fades
+@njit(inline="always", **JIT)
+def _advance_row(i, clip, time, speed, mode, sync, weight, fade_rate, target, fade_out, durations, dt, sample_time):
+    """Row ``i`` of :func:`advance_clocks`: its layers' fades, then their clocks."""
+    layers = clip.shape[1]
+    # weights and fades
+    for layer in range(layers):
+        c = clip[i, layer]
+        if c < 0:
+            continue
+        rate = fade_rate[i, layer]
+        if fade_out[i, layer] > 0.0 and mode[i, layer] == ONCE and rate >= 0.0 and speed[i, layer] != 0.0:
+            dur = durations[c]
+            s = speed[i, layer]
+            left = (dur - time[i, layer]) / s if s > 0.0 else time[i, layer] / -s
+            if left <= fade_out[i, layer]:
+                rate = -target[i, layer] / fade_out[i, layer]
+        if rate != 0.0:
+            w = weight[i, layer] + rate * dt
+            if rate > 0.0 and w >= target[i, layer]:
+                w = target[i, layer]
+                rate = 0.0
+            elif rate < 0.0 and w <= 0.0:
+                w = 0.0
+                rate = 0.0
+                clip[i, layer] = -1
+            weight[i, layer] = w
+        fade_rate[i, layer] = rate
+    # free-running clocks
+    for layer in range(layers):
+        c = clip[i, layer]
+        if c < 0:
+            sample_time[i, layer] = 0.0
+        elif sync[i, layer] < 0:
+            t, s = _wrap(time[i, layer] + speed[i, layer] * dt, durations[c], mode[i, layer])
+            time[i, layer] = t
+            sample_time[i, layer] = s
+    # phase-synced groups
+    for g in range(MAX_SYNC_GROUPS):
+        leader = -1
+        total_w = 0.0
+        sum_d = 0.0
+        sum_s = 0.0
+        members = 0
         for layer in range(layers):
             c = clip[i, layer]
-            if c < 0:
+            if c < 0 or sync[i, layer] != g:
                 continue
-            rate = fade_rate[i, layer]
-            if fade_out[i, layer] > 0.0 and mode[i, layer] == ONCE and rate >= 0.0 and speed[i, layer] != 0.0:
-                dur = durations[c]
-                s = speed[i, layer]
-                left = (dur - time[i, layer]) / s if s > 0.0 else time[i, layer] / -s
-                if left <= fade_out[i, layer]:
-                    rate = -target[i, layer] / fade_out[i, layer]
-            if rate != 0.0:
-                w = weight[i, layer] + rate * dt
-                if rate > 0.0 and w >= target[i, layer]:
-                    w = target[i, layer]
-                    rate = 0.0
-                elif rate < 0.0 and w <= 0.0:
-                    w = 0.0
-                    rate = 0.0
-                    clip[i, layer] = -1
-                weight[i, layer] = w
-            fade_rate[i, layer] = rate
-        # free-running clocks
-        for layer in range(layers):
-            c = clip[i, layer]
-            if c < 0:
-                sample_time[i, layer] = 0.0
-            elif sync[i, layer] < 0:
-                t, s = _wrap(time[i, layer] + speed[i, layer] * dt, durations[c], mode[i, layer])
-                time[i, layer] = t
-                sample_time[i, layer] = s
-        # phase-synced groups
-        for g in range(MAX_SYNC_GROUPS):
-            leader = -1
-            total_w = 0.0
+            if leader < 0:
+                leader = layer
+            w = max(weight[i, layer], 0.0)
+            total_w += w
+            sum_d += w * durations[c]
+            sum_s += w * speed[i, layer]
+            members += 1
+        if leader < 0:
+            continue
+        lead_dur = durations[clip[i, leader]]
+        if total_w <= 0.0:  # all silent: plain averages keep the phase well defined
             sum_d = 0.0
             sum_s = 0.0
-            members = 0
             for layer in range(layers):
-                c = clip[i, layer]
-                if c < 0 or sync[i, layer] != g:
-                    continue
-                if leader < 0:
-                    leader = layer
-                w = max(weight[i, layer], 0.0)
-                total_w += w
-                sum_d += w * durations[c]
-                sum_s += w * speed[i, layer]
-                members += 1
-            if leader < 0:
+                if clip[i, layer] >= 0 and sync[i, layer] == g:
+                    sum_d += durations[clip[i, layer]]
+                    sum_s += speed[i, layer]
+            total_w = members
+        cycle = sum_d / total_w
+        phase = time[i, leader] / lead_dur if lead_dur > 0.0 else 0.0
+        if cycle > 0.0:
+            phase += (sum_s / total_w) * dt / cycle
+        p, sp = _wrap(phase, 1.0, mode[i, leader])
+        for layer in range(layers):
+            c = clip[i, layer]
+            if c < 0 or sync[i, layer] != g:
                 continue
-            lead_dur = durations[clip[i, leader]]
-            if total_w <= 0.0:  # all silent: plain averages keep the phase well defined
-                sum_d = 0.0
-                sum_s = 0.0
-                for layer in range(layers):
-                    if clip[i, layer] >= 0 and sync[i, layer] == g:
-                        sum_d += durations[clip[i, layer]]
-                        sum_s += speed[i, layer]
-                total_w = members
-            cycle = sum_d / total_w
-            phase = time[i, leader] / lead_dur if lead_dur > 0.0 else 0.0
-            if cycle > 0.0:
-                phase += (sum_s / total_w) * dt / cycle
-            p, sp = _wrap(phase, 1.0, mode[i, leader])
-            for layer in range(layers):
-                c = clip[i, layer]
-                if c < 0 or sync[i, layer] != g:
-                    continue
-                d = durations[c]
-                time[i, layer] = p * d
-                sample_time[i, layer] = sp * d
+            d = durations[c]
+            time[i, layer] = p * d
+            sample_time[i, layer] = sp * d
+
+
+@njit(parallel=True, **JIT)
+def _advance(clip, time, speed, mode, sync, weight, fade_rate, target, fade_out, durations, dt, sample_time):
+    for i in prange(clip.shape[0]):
+        _advance_row(i, clip, time, speed, mode, sync, weight, fade_rate, target, fade_out, durations, dt, sample_time)
+
+
+@njit(**JIT)  # the same rows one after another (a crowd of at most SERIAL_MAX rows)
+def _advance_serial(clip, time, speed, mode, sync, weight, fade_rate, target, fade_out, durations, dt, sample_time):
+    for i in range(clip.shape[0]):
+        _advance_row(i, clip, time, speed, mode, sync, weight, fade_rate, target, fade_out, durations, dt, sample_time)

@@ -88,3 +88,61 @@ def test_the_clock_stage_rejects_a_step_that_is_not_finite(dt):
     with pytest.raises(ValueError, match="dt must be a finite number"):
         advance_clocks(table, dt)
     np.testing.assert_array_equal(table.columns["layer_time"][:2], time_before)  # nothing advanced
+
+
+def _random_clock_state(rng, n, layers=4, clips=3):
+    """Every branch of the clock kernel: free, synced (two groups) and silent synced layers, loop,
+    once and ping-pong, forward, backward and stopped, fades in and out, once-layers fading out by
+    themselves, layers without a clip and clips of zero duration."""
+    durations = np.array([0.8, 1.3, 0.0][:clips], np.float64)
+    cols = dict(
+        clip=rng.integers(-1, clips, (n, layers)).astype(np.int32),
+        time=rng.uniform(-1, 3, (n, layers)),
+        speed=rng.choice([1.0, -0.7, 0.0, 2.5], (n, layers)).astype(np.float32),
+        mode=rng.integers(0, 3, (n, layers)).astype(np.int8),
+        sync=rng.choice([-1, -1, 0, 1], (n, layers)).astype(np.int8),
+        weight=rng.choice([0.0, 0.3, 1.0], (n, layers)).astype(np.float32),
+        fade_rate=rng.choice([0.0, 0.0, 2.0, -3.0], (n, layers)).astype(np.float32),
+        target=rng.uniform(0.2, 1.0, (n, layers)).astype(np.float32),
+        fade_out=rng.choice([0.0, 0.4], (n, layers)).astype(np.float32),
+    )
+    return cols, durations
+
+
+def test_one_thread_and_parallel_clock_kernels_agree_bit_for_bit():
+    # tables of up to SERIAL_MAX rows advance on one thread (a parallel region costs more than
+    # their clocks): a row's result must not depend on which kernel its table's size chose
+    from systems import clock
+
+    rng = np.random.default_rng(3)
+    n = 3 * clock.SERIAL_MAX + 5
+    cols, durations = _random_clock_state(rng, n)
+    a = {k: v.copy() for k, v in cols.items()}
+    b = {k: v.copy() for k, v in cols.items()}
+    out_a, out_b = np.zeros((n, 4)), np.zeros((n, 4))
+    for dt in (1 / 30, 0.25, 1 / 30, 0.7):
+        clock._advance(*a.values(), durations, dt, out_a)
+        clock._advance_serial(*b.values(), durations, dt, out_b)
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        np.testing.assert_array_equal(out_a, out_b)
+    assert (a["clip"] == -1).sum() > (cols["clip"] == -1).sum()  # some fades ran out
+    assert not np.array_equal(a["time"], cols["time"]) and np.any(out_a != 0)
+
+
+def test_the_clock_stage_picks_the_kernel_by_table_size(monkeypatch):
+    from systems import clock
+
+    model = clock_model(1.0)
+    calls = []
+    for name in ("_advance", "_advance_serial"):
+        real = getattr(clock, name)
+        monkeypatch.setattr(clock, name, lambda *a, real=real, name=name: (calls.append(name), real(*a)))
+    for n, want in ((1, "_advance_serial"), (clock.SERIAL_MAX, "_advance_serial"), (clock.SERIAL_MAX + 1, "_advance")):
+        world = World()
+        world.spawn(model, n, clip="c", time=np.linspace(0, 0.9, n))
+        calls.clear()
+        world.step(0.25)
+        assert calls == [want]
+        t = world.table(model).columns["layer_sample_time"][:n, 0]
+        np.testing.assert_allclose(t, (np.linspace(0, 0.9, n) + 0.25) % 1.0, atol=1e-12)

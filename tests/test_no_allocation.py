@@ -43,9 +43,14 @@ def _run_every_stage():
         world.add_effect(ids, kind, [f"j{joint}"])
     world.attach(world.spawn(prop, 3), ids[:3], "j5")
     placement = world.table(person).columns["placement"]
-    for _ in range(4):
-        placement[: len(ids), 0, 3] += 0.1
-        world.step(1 / 30)
+    serial_max = systems.clock.SERIAL_MAX
+    try:
+        for k in range(4):
+            placement[: len(ids), 0, 3] += 0.1
+            systems.clock.SERIAL_MAX = serial_max if k % 2 else 0  # the clocks' parallel kernel runs too
+            world.step(1 / 30)
+    finally:
+        systems.clock.SERIAL_MAX = serial_max
     return world
 
 
@@ -103,7 +108,8 @@ def test_the_frames_kernels_call_no_allocator():
                 allocating[name] = sorted(set(calls))
     names = {name for name, _ in checked}
     expected = {"systems.sampling._sample", "systems.blending._blend", "systems.clock._advance",
-                "systems.local_to_model._fk", "systems.skinning._skin", "systems.skinning._skin_single",
+                "systems.clock._advance_serial", "systems.local_to_model._fk", "systems.skinning._skin",
+                "systems.skinning._skin_single",
                 "systems.update_rate._schedule", "systems.update_rate._move_held", "systems.pose_sharing._group",
                 "systems.pose_sharing._copy", "oslecs.attachments._place"}
     expected |= {f"oslecs.effects_library.{kind.function.py_func.__name__}" for kind in BUILTIN_EFFECTS.values()}
