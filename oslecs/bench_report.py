@@ -143,8 +143,8 @@ def markdown(report: dict) -> str:
     m = report.get("machine", {})
     th = m.get("numba_threads", {})
     head = (f"Command: `{report.get('command') or 'oslecs bench'}`; {report.get('frames')} frames after "
-            f"{report.get('warmup')} warm-up, medians. Machine: {m.get('cpu')}{_target(m)}, {m.get('cpus')} CPUs, numba "
-            f"{th.get('threads')} threads ({th.get('layer')}); load average "
+            f"{report.get('warmup')} warm-up, medians. Machine: {m.get('cpu')}{_target(m)}, {m.get('cpus')} CPUs, "
+            f"numba {th.get('threads')} threads ({th.get('layer')}); load average "
             f"{_f(report.get('load_average_start'), 2)} at the start, {_f(report.get('load_average_end'), 2)} at the end.")
     lines = [head, ""]
     for w in report["workloads"]:

@@ -79,7 +79,8 @@ def _mutations():
         ("delitem", lambda c, a: (c.__delitem__("vertices"), dict.__setitem__(c, "vertices", a))),
         ("pop", lambda c, a: (c.pop("vertices"), dict.__setitem__(c, "vertices", a))),
         ("popitem", lambda c, a: (dict.__setitem__(c, *c.popitem()), dict.__setitem__(c, "vertices", a))),
-        ("clear", lambda c, a: (saved := dict(c), c.clear(), dict.update(c, saved), dict.__setitem__(c, "vertices", a))),
+        ("clear", lambda c, a: (saved := dict(c), c.clear(), dict.update(c, saved),
+                                dict.__setitem__(c, "vertices", a))),
     ]
 
 
