@@ -577,7 +577,9 @@ def plot(report: dict, path) -> None:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     m = report["machine"]
-    fig.suptitle(f"oslecs bench: {m['cpu']}, {m['numba_threads']['threads']} numba threads "
+    from .bench_report import _target
+
+    fig.suptitle(f"oslecs bench: {m['cpu']}{_target(m)}, {m['numba_threads']['threads']} numba threads "
                  f"({m['numba_threads']['layer']})", fontsize=9)
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
