@@ -212,3 +212,35 @@ def test_bench_rejects_counts_out_of_range_and_writes_nothing(tmp_path, capsys, 
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not list(tmp_path.iterdir())
+
+
+def _fused_prototype():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_fused_frame.py"
+    spec = importlib.util.spec_from_file_location("bench_fused_frame", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_fused_frame_prototype_gives_the_stages_results_bit_for_bit():
+    # benchmarks/bench_fused_frame.py times the frame as one parallel region against the stages;
+    # its figures mean something only if it computes the same thing (odd halves: 18 and 19 rows,
+    # a block and singles each)
+    proto = _fused_prototype()
+    workload = Workload("synthetic", "", [Group(random_model(5, joints=9, vertices=70), ("c0", "c1"))])
+    diff = proto.check(workload, n=37, frames=3)
+    assert set(diff) == {"vertices", "normals", "model_matrices", "layer_sample_time"}
+    assert all(v == 0 for v in diff.values()), diff
+
+
+def test_the_fused_frame_prototype_writes_its_results(tmp_path, capsys):
+    asset("gltf/khronos/Fox.glb")
+    out = tmp_path / "fused.json"
+    assert _fused_prototype().main(["--workloads", "fox", "--sizes", "2", "20", "--rounds", "1",
+                                    "--out", str(out)]) == 0
+    report = json.loads(out.read_text())["workloads"]["fox"]
+    assert set(report) == {"stages", "stages_core", "fused"}
+    assert all(set(r["per_character_us"]) == {"2", "20"} and r["spread"] >= 1.0 for r in report.values())
+    assert "spread" in capsys.readouterr().out and not list(tmp_path.glob("*.tmp"))
