@@ -95,17 +95,17 @@ def _random_clock_state(rng, n, layers=4, clips=3):
     once and ping-pong, forward, backward and stopped, fades in and out, once-layers fading out by
     themselves, layers without a clip and clips of zero duration."""
     durations = np.array([0.8, 1.3, 0.0][:clips], np.float64)
-    cols = dict(
-        clip=rng.integers(-1, clips, (n, layers)).astype(np.int32),
-        time=rng.uniform(-1, 3, (n, layers)),
-        speed=rng.choice([1.0, -0.7, 0.0, 2.5], (n, layers)).astype(np.float32),
-        mode=rng.integers(0, 3, (n, layers)).astype(np.int8),
-        sync=rng.choice([-1, -1, 0, 1], (n, layers)).astype(np.int8),
-        weight=rng.choice([0.0, 0.3, 1.0], (n, layers)).astype(np.float32),
-        fade_rate=rng.choice([0.0, 0.0, 2.0, -3.0], (n, layers)).astype(np.float32),
-        target=rng.uniform(0.2, 1.0, (n, layers)).astype(np.float32),
-        fade_out=rng.choice([0.0, 0.4], (n, layers)).astype(np.float32),
-    )
+    cols = {
+        "clip": rng.integers(-1, clips, (n, layers)).astype(np.int32),
+        "time": rng.uniform(-1, 3, (n, layers)),
+        "speed": rng.choice([1.0, -0.7, 0.0, 2.5], (n, layers)).astype(np.float32),
+        "mode": rng.integers(0, 3, (n, layers)).astype(np.int8),
+        "sync": rng.choice([-1, -1, 0, 1], (n, layers)).astype(np.int8),
+        "weight": rng.choice([0.0, 0.3, 1.0], (n, layers)).astype(np.float32),
+        "fade_rate": rng.choice([0.0, 0.0, 2.0, -3.0], (n, layers)).astype(np.float32),
+        "target": rng.uniform(0.2, 1.0, (n, layers)).astype(np.float32),
+        "fade_out": rng.choice([0.0, 0.4], (n, layers)).astype(np.float32),
+    }
     return cols, durations
 
 
@@ -123,8 +123,8 @@ def test_one_thread_and_parallel_clock_kernels_agree_bit_for_bit():
     for dt in (1 / 30, 0.25, 1 / 30, 0.7):
         clock._advance(*a.values(), durations, dt, out_a)
         clock._advance_serial(*b.values(), durations, dt, out_b)
-        for k in a:
-            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        for k, v in a.items():
+            np.testing.assert_array_equal(v, b[k], err_msg=k)
         np.testing.assert_array_equal(out_a, out_b)
     assert (a["clip"] == -1).sum() > (cols["clip"] == -1).sum()  # some fades ran out
     assert not np.array_equal(a["time"], cols["time"]) and np.any(out_a != 0)
