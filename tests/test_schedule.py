@@ -51,13 +51,18 @@ def test_stages_reject_a_broken_column(name, stage):
     stage(table, 0.0)
 
 
-def test_live_views_are_kept_until_the_count_or_a_column_changes():
-    from systems.columns import live
-
+def _three_characters():
+    """``(model, world, table)``: a world with three characters of one model."""
     model = random_model(2)
     world = World()
     world.spawn(model, 3, clip="c0")
-    table = world.table(model)
+    return model, world, world.table(model)
+
+
+def test_live_views_are_kept_until_the_count_or_a_column_changes():
+    from systems.columns import live
+
+    model, world, table = _three_characters()
     first = live(table, "test", "layer_time", "vertices")
     assert live(table, "test", "layer_time", "vertices") is first  # checked once
     assert first[0].shape[0] == 3 and np.shares_memory(first[0], table.columns["layer_time"])
@@ -90,10 +95,7 @@ def test_live_sees_every_change_of_a_world_tables_columns(name, change):
     # instead of each array: every way of changing the dict must give it a new stamp
     from systems.columns import Columns, live
 
-    model = random_model(2)
-    world = World()
-    world.spawn(model, 3, clip="c0")
-    table = world.table(model)
+    _, _, table = _three_characters()
     assert isinstance(table.columns, Columns)
     first = live(table, "test", "layer_time", "vertices")
     assert live(table, "test", "layer_time", "vertices") is first
@@ -110,18 +112,15 @@ def test_live_of_new_or_copied_columns_checks_afresh():
 
     from systems.columns import Columns, live
 
-    model = random_model(2)
-    world = World()
-    world.spawn(model, 3, clip="c0")
-    table = world.table(model)
+    model, world, table = _three_characters()
     first = live(table, "test", "layer_time", "vertices")
-    # a whole new dict, a copy and a pickled one: stamps never seen before, so each is checked
+    # a whole new dict, a copy and a pickled one: stamps never seen before, so each is checked (a
+    # column replaced behind the dict's back, with no stamp of its own, shows that they are)
     for make in (lambda c: Columns(c), copy.copy, lambda c: pickle.loads(pickle.dumps(c))):
         old = table.columns
         table.columns = make(old)
         assert isinstance(table.columns, Columns) and table.columns.stamp != old.stamp
-        table.columns["vertices"] = old["vertices"].astype(np.float64)
-        dict.__setitem__(table.columns, "vertices", old["vertices"].astype(np.float64))  # behind its back
+        dict.__setitem__(table.columns, "vertices", old["vertices"].astype(np.float64))
         with pytest.raises(ValueError, match="test: column 'vertices'"):
             live(table, "test", "layer_time", "vertices")
         table.columns = old
