@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from functools import lru_cache
-from itertools import count as _counter
 from operator import is_
 
 import numpy as np
@@ -80,25 +79,23 @@ def _checks(layers: int, joints: int, palette: int, vertices: int) -> dict:
             column_specs(layers, joints, palette, vertices).items()}
 
 
-_STAMPS = _counter(1)  # every change of every Columns gets a stamp never used before
-
-
 class Columns(dict):
     """A table's columns (name -> array): a dict that stamps itself afresh whenever an entry is set,
     replaced or removed, so that :func:`live` sees in one comparison that none was.
 
-    The stamps come from one process-wide counter: a new Columns never shows a stamp another one
-    had. (Changing an array in place, its values, is not a change of the dict.)
+    A stamp is a new object, compared by identity: no other dict, and no later state of this one,
+    can show a stamp that :func:`live` still holds. (Changing an array in place, its values, is
+    not a change of the dict.)
     """
 
     __slots__ = ("stamp",)
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        self.stamp = next(_STAMPS)
+        self.stamp = object()
 
     def _changed(self):
-        self.stamp = next(_STAMPS)
+        self.stamp = object()
 
     def __setitem__(self, key, value):
         super().__setitem__(key, value)
@@ -161,7 +158,7 @@ def live(table, stage: str, *names):
     if hit is not None and hit[0] == n and hit[1] == names:
         stamp = getattr(columns, "stamp", None)
         if stamp is not None:
-            if hit[2] == stamp:
+            if hit[2] is stamp:
                 return hit[4]
         elif all(map(is_, map(columns.get, names), hit[3])):  # no Python frames
             return hit[4]
