@@ -194,7 +194,7 @@ def test_bench_quick_default_is_synthetic(tmp_path):
     if cpuinfo.is_file() and not os.environ.get("NUMBA_CPU_NAME") and not os.environ.get("NUMBA_CPU_FEATURES"):
         flags = next((line.split(":", 1)[1].split() for line in cpuinfo.read_text().splitlines()
                       if line.startswith("flags")), None)
-        if flags is not None:  # x86: the kernels' vector width agrees with what the kernel reports
+        if flags is not None:  # x86: the vector ISA reported agrees with the CPU flags Linux lists
             want = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else "no AVX2"
             assert machine["vector_isa"] == want
 
@@ -242,5 +242,8 @@ def test_the_fused_frame_prototype_writes_its_results(tmp_path, capsys):
                                     "--out", str(out)]) == 0
     report = json.loads(out.read_text())["workloads"]["fox"]
     assert set(report) == {"stages", "stages_core", "fused"}
-    assert all(set(r["per_character_us"]) == {"2", "20"} and r["spread"] >= 1.0 for r in report.values())
+    for r in report.values():
+        per = r["per_character_us"]
+        assert set(per) == {"2", "20"} and all(v > 0 for v in per.values())
+        assert r["spread"] == pytest.approx(max(per.values()) / min(per.values()))
     assert "spread" in capsys.readouterr().out and not list(tmp_path.glob("*.tmp"))
