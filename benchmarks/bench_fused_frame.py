@@ -71,12 +71,6 @@ def _frame_kernel(bounds, rows0, rows1, singles, dt, clip, layer_time, speed, mo
               skin_visit, skin_joints, skin_weights, scratch[c: c + 1], vertices, normals, stream)
 
 
-def _singles(m: int) -> int:
-    """The skinning stage's rule for a crowd of ``m``: its last few characters one by one."""
-    tail = m % skinning.LANES
-    return tail if tail <= (skinning.SINGLE_MAX_ALONE if m < skinning.LANES else skinning.SINGLE_MAX) else 0
-
-
 def _arguments(table) -> tuple:
     """The frame kernel's arguments after ``dt`` for ``table`` (rows split in halves), made once."""
     n, h, rt = table.count, table.count // 2, table.runtime
@@ -89,7 +83,7 @@ def _arguments(table) -> tuple:
     out = live(table, "skin_meshes", "vertices", "normals")
     stream = skinning.STREAM_ABOVE >= 0 and out[0].nbytes + out[1].nbytes > skinning.STREAM_ABOVE
     head = (np.array([0, h, n], np.int64), np.arange(0, h, dtype=np.int64), np.arange(h, n, dtype=np.int64),
-            np.array([_singles(h), _singles(n - h)], np.int64))
+            np.array([skinning.single_count(h), skinning.single_count(n - h)], np.int64))
     return head, (*clocks[:-1], rt.durations, clocks[-1], rt.track_key_start, rt.track_key_count,
                   rt.track_value_start, rt.track_interp, rt.times, rt.values, rt.rest_translation,
                   rt.rest_rotation, rt.rest_scale, *layers, *blend, rt.masks, rt.reference_translation,

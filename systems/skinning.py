@@ -71,11 +71,16 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     count = n if rows is ALL_ROWS else rows.shape[0]
     if count == 0:
         return
+    _skin(model, rows, single_count(count), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
+          rt.bind_positions, rt.bind_normals, rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights,
+          rt.skin_scratch(), verts, normals, STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE)
+
+
+def single_count(count: int) -> int:
+    """How many of a crowd's last ``count % LANES`` characters are skinned one by one (SINGLE_MAX,
+    SINGLE_MAX_ALONE): all of them or none (a partial block)."""
     tail = count % LANES
-    singles = tail if tail <= (SINGLE_MAX_ALONE if count < LANES else SINGLE_MAX) else 0
-    _skin(model, rows, singles, get_num_threads(), rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions,
-          rt.bind_normals, rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), verts,
-          normals, STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE)
+    return tail if tail <= (SINGLE_MAX_ALONE if count < LANES else SINGLE_MAX) else 0
 
 
 @njit(**JIT)
