@@ -599,14 +599,13 @@ def _code_target() -> dict:
     (systems._simd: AVX-512 registers hold a block's 16 lanes, AVX2 two halves)."""
     import llvmlite.binding as llvm
     import numba
+    from numba.core.registry import cpu_target
 
-    name = numba.config.CPU_NAME or llvm.get_host_cpu_name()
-    if numba.config.CPU_FEATURES:
-        flags = {f[1:]: f[0] == "+" for f in numba.config.CPU_FEATURES.split(",") if len(f) > 1}
-    else:
-        flags = dict(llvm.get_host_cpu_features())
+    from systems._simd import _features
+
+    flags = _features(cpu_target.target_context)  # what the kernels see (NUMBA_CPU_FEATURES included)
     vector = "AVX-512" if flags.get("avx512f") else "AVX2" if flags.get("avx2") else "no AVX2"
-    return {"cpu_target": name, "vector_isa": vector}
+    return {"cpu_target": numba.config.CPU_NAME or llvm.get_host_cpu_name(), "vector_isa": vector}
 
 
 _CORE = (  # name, parent, offset (metres, +Y up, +Z forward): 19 joints
