@@ -12,10 +12,10 @@ and one Python call. Only tables without effects, pose sharing or update rates (
 workloads).
 
 Before timing it checks that a few frames of it give bit for bit the stages' vertices, normals,
-joint matrices and sample times, and stops if not. Then the frames of both, every size, are
-interleaved as in ``oslecs bench`` (untimed frames for at least 5 ms, then one timed frame), and it
-prints and writes (``--out``, JSON) the median cost per character and its spread from the smallest
-size to the largest.
+joint matrices and sample times, and stops if not. Then ``oslecs bench``'s own measurement times
+the frames of both, every size interleaved (untimed frames for at least 5 ms, then one timed frame),
+and it prints and writes (``--out``, JSON) the median cost per character and its spread from the
+smallest size to the largest.
 
 A caveat measured with it: a stage kernel compiled without ``parallel`` runs its rows slower than
 the parallel kernel does on one thread (numba lowers the two loops differently), so the prototype's
@@ -27,13 +27,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
 
-from oslecs.bench import _frame
+from oslecs.bench import _frame, _measure
 from oslecs.bench_workloads import build_world, workloads
 from oslecs.errors import ApiError
 from systems import blending, clock, local_to_model, sampling, skinning
@@ -92,62 +91,48 @@ def _arguments(table) -> tuple:
                   rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), *out, stream)
 
 
-def fused_frame(world, tables, dt: float, plans: dict) -> None:
-    """One frame of ``tables`` as one parallel region each (``plans``: the arguments, by table)."""
-    world.time += dt
-    for table in tables:
-        table.time = world.time
-        if table.count:
-            plan = plans.get(id(table))
-            if plan is None:
-                plan = plans[id(table)] = _arguments(table)
-            head, rest = plan
-            _frame_kernel(*head, dt, *rest)
+def fused_stages(plans: dict) -> tuple:
+    """The fused frame as the harness's ``(name, stage)`` pairs: one stage that runs a table's
+    frame as one parallel region (``plans``: the kernel's arguments, by table, made on first use)."""
+    def fused(table, dt):
+        plan = plans.get(id(table))
+        if plan is None:
+            plan = plans[id(table)] = _arguments(table)
+        head, rest = plan
+        _frame_kernel(*head, dt, *rest)
+
+    return (("fused", fused),)
 
 
 def check(workload, n: int = 37, frames: int = 3) -> dict:
     """Max |stages - fused| of the compared columns after ``frames`` frames of ``n`` characters."""
     staged, (world, tables) = build_world(workload, n), build_world(workload, n)
-    plans = {}
+    stages = fused_stages({})
     for _ in range(frames):
         staged[0].step(1 / 30)
-        fused_frame(world, tables, 1 / 30, plans)
+        _frame(world, tables, 1 / 30, stages, {"fused": 0.0})
     return {col: max(float(np.abs(a.columns[col][: a.count] - b.columns[col][: b.count]).max())
                      for a, b in zip(staged[1], tables) if a.count)
             for col in ("vertices", "normals", "model_matrices", "layer_sample_time")}
 
 
-def measure(workload, sizes, rounds: int, dt: float = 1 / 30, settle_s: float = 0.005) -> dict:
-    """Median us per character: the stages (all of them, and the five the fused frame runs) and the fused frame."""
-    staged = {n: build_world(workload, n) for n in sizes}
-    fused = {n: build_world(workload, n) for n in sizes}
-    plans = {}
-    names = [name for name, _ in FRAME]
-    frames = {label: {n: [] for n in sizes} for label in ("stages", "stages_core", "fused")}
-    for _ in range(rounds):
-        for n in sizes:
-            world, tables = staged[n]
-            start = time.perf_counter()
-            while True:
-                _frame(world, tables, dt, FRAME, dict.fromkeys(names, 0.0))
-                if time.perf_counter() - start >= settle_s:
-                    break
-            samples = dict.fromkeys(names, 0.0)
-            _frame(world, tables, dt, FRAME, samples)
-            frames["stages"][n].append(sum(samples.values()))
-            frames["stages_core"][n].append(sum(samples[k] for k in _CORE))
-            world, tables = fused[n]
-            start = time.perf_counter()
-            while True:
-                fused_frame(world, tables, dt, plans)
-                if time.perf_counter() - start >= settle_s:
-                    break
-            t0 = time.perf_counter()
-            fused_frame(world, tables, dt, plans)
-            frames["fused"][n].append(time.perf_counter() - t0)
+def measure(workload, sizes, rounds: int, dt: float = 1 / 30) -> dict:
+    """Median us per character and spread of the stages, of the five of them the fused frame runs
+    (the sum of their medians) and of the fused frame, timed by the harness (``oslecs.bench._measure``:
+    every size's frames interleaved, each timed one after at least 5 ms of untimed ones)."""
+    builds = []
+    for n in sizes:
+        builds.append((f"{n}:stages", *build_world(workload, n), FRAME))
+        builds.append((f"{n}:fused", *build_world(workload, n), fused_stages({})))
+    timed = _measure(builds, rounds, 1, dt)
+    totals = {"stages": {}, "stages_core": {}, "fused": {}}
+    for n in sizes:
+        totals["stages"][n] = timed[f"{n}:stages"]["total_ms"]
+        totals["stages_core"][n] = sum(timed[f"{n}:stages"]["stages_ms"][k] for k in _CORE)
+        totals["fused"][n] = timed[f"{n}:fused"]["total_ms"]
     out = {}
-    for label, by_size in frames.items():
-        per = {n: float(np.median(v)) * 1e6 / n for n, v in by_size.items()}
+    for label, by_size in totals.items():
+        per = {n: ms * 1e3 / n for n, ms in by_size.items()}
         out[label] = {"per_character_us": per, "spread": max(per.values()) / min(per.values())}
     return out
 
