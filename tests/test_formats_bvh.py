@@ -22,6 +22,15 @@ BVH_FILES = [
     "bvh/cmu_reallusion_cc/002_03.bvh",
     "bvh/cmu_reallusion_cc/005_02.bvh",
     "bvh/misc/Boxing_Toes.bvh",
+    "bvh/video2bvh/cxk.bvh",
+]
+#: Files whose position channels replace the OFFSETs: the reference README says bvhio's samples
+#: are the meaningful ones there (three.js adds the channels to the OFFSETs everywhere).
+REPLACING_FILES = [
+    "bvh/bandai_namco/dataset-1_walk_normal_001.bvh",
+    "bvh/perception_neuron/down_1Char00.bvh",
+    "bvh/hmr_rigify/result.bvh",
+    "bvh/pymo/AV_8Walk_Meredith_HVHA_Rep1.bvh",
 ]
 TOLERANCE = 1e-3  # file units, as the reference README recommends
 
@@ -33,8 +42,9 @@ def _load_quiet(path):
         return oslecs.load(path)
 
 
-def check_bvh_against_reference(relpath, evaluate):
-    """Compare a loaded BVH with the three.js reference; ``evaluate(model, clip, t)`` -> (world, ...)."""
+def check_bvh_against_reference(relpath, evaluate, oracle="three"):
+    """Compare a loaded BVH with a reference (``"three"`` or ``"bvhio"``); ``evaluate(model, clip, t)``
+    -> (world, ...)."""
     path = asset(relpath)
     ref = reference(relpath)
     model = _load_quiet(path)
@@ -49,8 +59,9 @@ def check_bvh_against_reference(relpath, evaluate):
     assert clip.frame_count == ref["frames_read"]["three"]
     index = [sk.index(j["name"]) for j in joints]
     frame_time = model.metadata["frame_time"]
-    samples = ref["three"]["samples"]
-    assert any(s["frame"] != int(s["frame"]) for s in samples)  # the fractional ones are there
+    samples = ref[oracle]["samples"]
+    if oracle == "three":
+        assert any(s["frame"] != int(s["frame"]) for s in samples)  # the fractional ones are there
     for s in samples:
         t = s["frame"] * frame_time
         world = evaluate(model, clip.name, t)[0]
@@ -67,6 +78,32 @@ def check_bvh_against_reference(relpath, evaluate):
 @pytest.mark.parametrize("relpath", BVH_FILES)
 def test_reference(relpath, evaluate):
     check_bvh_against_reference(relpath, evaluate)
+
+
+@EVALUATORS
+@pytest.mark.parametrize("relpath", REPLACING_FILES)
+def test_reference_of_files_whose_channels_replace_offsets(relpath, evaluate):
+    check_bvh_against_reference(relpath, evaluate, oracle="bvhio")
+    assert _load_quiet(asset(relpath)).metadata["position_channels"] == "replace"
+
+
+def test_position_channels_that_repeat_offsets_replace_them(tmp_path):
+    """Inner joints whose channels hold their OFFSET: the channels are the whole translation."""
+    text = TWO_JOINTS.replace("CHANNELS 3 Zrotation Xrotation Yrotation",
+                              "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation")
+    m = oslecs.load(write(tmp_path, text + motion([[1, 2, 3, 0, 0, 0, 0, 5, 0, 0, 0, 0],
+                                                   [1, 2, 4, 0, 0, 0, 0, 5.1, 0, 0, 0, 0]])))
+    assert m.metadata["position_channels"] == "replace"
+    clip = m.clips[m.name]
+    np.testing.assert_allclose(clip.track(1, TRANSLATION)[1], [[0, 5, 0], [0, 5.1, 0]], atol=1e-6)
+    np.testing.assert_allclose(clip.track(0, TRANSLATION)[1], [[1, 2, 3], [1, 2, 4]], atol=1e-6)
+    added = oslecs.load(write(tmp_path, TWO_JOINTS + motion([[0.5, 0, 0.2, 0, 0, 0, 0, 0, 0]]), name="add.bvh"))
+    assert added.metadata["position_channels"] == "add"  # only the root, and it does not repeat its OFFSET
+    np.testing.assert_allclose(added.clips["add"].track(0, TRANSLATION)[1], [[1.5, 2, 3.2]], atol=1e-6)
+    walk = [[7, 2.05, -9, 0, 0, 0, 0, 0, 0], [9, 2.0, -12, 0, 0, 0, 0, 0, 0], [11, 2.02, -15, 0, 0, 0, 0, 0, 0]]
+    held = oslecs.load(write(tmp_path, TWO_JOINTS + motion(walk), name="held.bvh"))
+    assert held.metadata["position_channels"] == "replace"  # x and z travel, y holds the OFFSET's height
+    np.testing.assert_allclose(held.clips["held"].track(0, TRANSLATION)[1], np.array(walk)[:, :3], atol=1e-6)
 
 
 def test_boxing_toes_warns_and_reads_header_count():
@@ -144,7 +181,7 @@ def test_basic_structure(tmp_path):
     np.testing.assert_allclose(m.skeleton.rest_rotation, np.tile([0, 0, 0, 1], (3, 1)))
     np.testing.assert_allclose(m.skeleton.rest_scale, 1)
     assert m.units == "file units" and m.up_axis == "+Y" and m.source == str(path)
-    assert dict(m.metadata) == {"frame_time": 0.1, "frames": 2, "format": "bvh"}
+    assert dict(m.metadata) == {"frame_time": 0.1, "frames": 2, "format": "bvh", "position_channels": "add"}
     clip = m.clips["walk"]
     assert clip.frame_count == 2 and clip.duration == pytest.approx(0.1)
     assert list(clip.component_flags) == [0b111111, 0b111000, 0]

@@ -1,4 +1,14 @@
-"""BVH (Biovision Hierarchy) motion-capture loader: skeleton, one clip, procedural bone mesh."""
+"""BVH (Biovision Hierarchy) motion-capture loader: skeleton, one clip, procedural bone mesh.
+
+Position channels: the format does not say whether they add to a joint's OFFSET or replace it,
+and files do both. A file whose inner joints have position channels that repeat their OFFSETs
+(Bandai Namco, Perception Neuron, Rigify exports) writes each joint's whole local translation:
+its channels replace the OFFSETs, the root's included. Where only the root has them, they
+replace a non-zero root OFFSET when they hold it (within 10%) on every axis that does not travel
+over the clip (pymo's hips height), else they add to it (the Reallusion files' offsets from the
+hips' rest height).
+``metadata["position_channels"]`` says which reading was used (``"add"`` or ``"replace"``).
+"""
 
 from __future__ import annotations
 
@@ -312,6 +322,7 @@ def load(path, **options) -> Model:
         rest_scale=np.ones((nj, 3)),
     )
     times = np.arange(n, dtype=np.float64) * frame_time if columns else None  # no tracks without channels
+    replace = _channels_replace_offsets(joints, offsets, data)
     tracks = {}
     flags = np.zeros(nj, np.uint16)
     col = 0
@@ -327,7 +338,7 @@ def load(path, **options) -> Model:
         if pos:
             t = np.tile(offsets[index], (n, 1))
             for axis, c in pos:
-                t[:, axis] += data[:, c]
+                t[:, axis] = data[:, c] if replace else t[:, axis] + data[:, c]
             tracks[(index, TRANSLATION)] = (times, t, "LINEAR")
         if rot:
             order = "".join("XYZ"[axis] for axis, _ in rot)
@@ -346,5 +357,38 @@ def load(path, **options) -> Model:
         units="file units",
         up_axis="+Y",
         source=str(path),
-        metadata={"frame_time": frame_time, "frames": n, "format": "bvh"},
+        metadata={"frame_time": frame_time, "frames": n, "format": "bvh",
+                  "position_channels": "replace" if replace else "add"},
     )
+
+
+def _position_columns(joints):
+    """Per joint with position channels: ``(index, axes, data columns)``."""
+    out, col = [], 0
+    for index, j in enumerate(joints):
+        cols = [(axis, col + c) for c, (kind, axis) in enumerate(j.channels) if kind == "P"]
+        col += len(j.channels)
+        if cols:
+            out.append((index, [a for a, _ in cols], [c for _, c in cols]))
+    return out
+
+
+def _channels_replace_offsets(joints, offsets, data) -> bool:
+    """Whether the file's position channels hold whole local translations (see the module doc)."""
+    if not len(data):
+        return False
+    repeat = total = 0
+    root_holds = False
+    for index, axes, cols in _position_columns(joints):
+        off = offsets[index, axes]
+        median = np.median(data[:, cols], axis=0)
+        if joints[index].parent >= 0:
+            size = np.linalg.norm(off)
+            if size > 0:
+                total += 1
+                repeat += np.linalg.norm(median - off) < 0.2 * size
+        else:  # the axes that do not travel over the clip must all hold their OFFSET
+            steady = (np.abs(off) > 0) & (np.ptp(data[:, cols], axis=0) < 0.5 * np.abs(off))
+            holds = np.abs(median - off) < 0.1 * np.abs(off)
+            root_holds |= bool(steady.any() and np.all(holds[steady]))
+    return repeat > total / 2 if total else root_holds
