@@ -105,7 +105,7 @@ def test_identity_map_and_describe():
     assert all(k == j for j, k in enumerate(jm.source_of) if m.skeleton.names[j] != "HeadTop_End")
     assert jm.pairs["HeadTop_End"] == "HeadTop_End"  # no role, the same name
     text = jm.describe()
-    assert text.splitlines()[0].split() == ["target", "source", "role", "why"]
+    assert text.splitlines()[0].split() == ["target", "source", "role", "conf", "why"]
     assert "unmapped target joints" in text and "23 of 23 target joints mapped" in text
 
 
@@ -205,11 +205,15 @@ def test_robot_ik_rig():
     assert roles["hips"] == "Body" and roles["chest"] == "Torso" and roles["head"] == "Head"
     assert roles["left_upper_leg"] == "UpperLeg.L" and roles["left_lower_leg"] == "LowerLeg.L"
     assert roles["left_clavicle"] == "Shoulder.L" and roles["left_upper_arm"] == "UpperArm.L"
-    assert roles["left_forearm"] == "LowerArm.L" and roles["left_hand"] == "Palm2.L"
+    # No one hand joint: three palm bones start at the wrist. One plays the role; the map gives
+    # the source's hand to all three, so the fingers turn together.
+    assert roles["left_forearm"] == "LowerArm.L" and roles["left_hand"] in ("Palm1.L", "Palm2.L", "Palm3.L")
+    jm = auto_map(oslecs.load(asset("bvh/cmu_motionbuilder/walk.bvh")), model)
+    assert {jm.pairs[f"Palm{k}.L"] for k in (1, 2, 3)} == {"LeftHand"}
     # The feet hang from the root (IK): found by name, the bone and not the mesh node of that name.
     foot = p.roles["left_foot"]
     assert sk.names[foot] == "Foot.L" and sk.names[sk.parents[foot]] == "Bone"
-    assert "name" in p.notes["left_foot"]
+    assert "IK-target foot" in p.notes["left_foot"] and p.ik_feet == ("left", "right")
 
 
 def test_every_listed_skeleton_maps_onto_the_humanoid():
