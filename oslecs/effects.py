@@ -20,6 +20,14 @@ A kind's ``function`` is an ``@numba.njit`` function with exactly this signature
 
     pre:  fn(time, phase, params, k, joint_data, translation, rotation, scale) -> None
     post: fn(time, phase, params, k, joint_data, world) -> None
+    post, scope="chain": fn(time, phase, params, joint_data, joints, pose) -> None
+
+A ``"chain"`` post-effect is called once per character for all its joints together (an IK
+solve needs the hip, knee and ankle at once): ``joint_data`` is the whole ``(K, D)`` array,
+``joints (K,) int32`` the skeleton indices and ``pose (J, 4, 4) float32`` the character's world
+matrices; it may change the world matrices of its own joints, and the stage then recomputes
+every other joint below them from its local pose. :mod:`oslecs.ik` holds the solvers the
+built-in ``two_bone_ik`` and ``aim_chain`` kinds use.
 
 ``time`` : float64
     World time in seconds (:attr:`oslecs.World.time` as of this step).
@@ -86,12 +94,15 @@ from .errors import ApiError
 from .random import draw_value, uniform01
 
 __all__ = ["BUILTIN_EFFECTS", "EFFECT_JIT", "EffectGroup", "EffectKind", "Option", "Param", "create_group",
-           "find_joints", "local_axes", "resolve_joints", "rest_frames", "rotate_local", "rotate_world", "subtree"]
+           "find_joints", "local_axes", "resolve_joints", "rest_frames", "role_joints", "rotate_local", "rotate_world",
+           "subtree"]
 
 STAGES = ("pre", "post")
-_ARITY = {"pre": 8, "post": 6}
-_SIGNATURE = {"pre": "fn(time, phase, params, k, joint_data, translation, rotation, scale)",
-              "post": "fn(time, phase, params, k, joint_data, world)"}
+SCOPES = ("joint", "chain")
+_ARITY = {("pre", "joint"): 8, ("post", "joint"): 6, ("post", "chain"): 6}
+_SIGNATURE = {("pre", "joint"): "fn(time, phase, params, k, joint_data, translation, rotation, scale)",
+              ("post", "joint"): "fn(time, phase, params, k, joint_data, world)",
+              ("post", "chain"): "fn(time, phase, params, joint_data, joints, pose)"}
 
 #: Options of the functions of the built-in kinds (no cache: each is compiled into its kind's own
 #: stage kernels, systems.effects._kernels, which numba cannot cache).
@@ -145,7 +156,14 @@ class EffectKind:
     joint_data : callable ``(skeleton, joints (K,) int array, options dict) -> (K, D) array``
         Per-joint constants, computed once when the effect is attached (default: ``(K, 1)`` zeros).
     default_joints : callable ``skeleton -> list of joint names``
-        Joints when ``add_effect`` gets none (default: every joint); raise ApiError when none fit.
+        Joints when ``add_effect`` gets none and the kind has no ``default_roles`` (default:
+        every joint); raise ApiError when none fit.
+    default_roles : tuple of str
+        Humanoid roles (:data:`oslecs.profile.ROLES`: ``"head"``, ``"spine"`` (the chain),
+        ``"left_upper_leg"``, ...) whose joints the kind takes by default, found in the model's
+        humanoid profile (:func:`oslecs.profile.model_profile`) whatever the joints are called.
+    scope : "joint" or "chain"
+        ``"chain"``: a post-effect called once per character with all its joints (see above).
     options : tuple of Option
         Static options (axes, ...) for ``joint_data``.
     random_per_joint : int
@@ -162,20 +180,27 @@ class EffectKind:
     options: tuple = ()
     random_per_joint: int = 0
     doc: str = ""
+    default_roles: tuple = ()
+    scope: str = "joint"
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name:
             raise ApiError(f"EffectKind: name must be a non-empty string, got {self.name!r}")
         if self.stage not in STAGES:
             raise ApiError(f"EffectKind {self.name!r}: stage must be 'pre' or 'post', got {self.stage!r}")
+        if self.scope not in SCOPES or (self.scope == "chain" and self.stage != "post"):
+            raise ApiError(f"EffectKind {self.name!r}: scope must be 'joint', or 'chain' for a post effect, "
+                           f"got {self.scope!r}")
+        key = (self.stage, self.scope)
         py = getattr(self.function, "py_func", None)
         if py is None or not hasattr(self.function, "compile"):
             raise ApiError(f"EffectKind {self.name!r}: function must be a numba @njit function with the signature "
-                           f"{_SIGNATURE[self.stage]}")
+                           f"{_SIGNATURE[key]}")
         n = len(inspect.signature(py).parameters)
-        if n != _ARITY[self.stage]:
-            raise ApiError(f"EffectKind {self.name!r}: a {self.stage} effect function takes {_ARITY[self.stage]} "
-                           f"arguments, {_SIGNATURE[self.stage]}; {py.__name__} takes {n}")
+        if n != _ARITY[key]:
+            raise ApiError(f"EffectKind {self.name!r}: a {self.stage} effect function takes {_ARITY[key]} "
+                           f"arguments, {_SIGNATURE[key]}; {py.__name__} takes {n}")
+        object.__setattr__(self, "default_roles", tuple(self.default_roles))
         object.__setattr__(self, "params", tuple(self.params))
         object.__setattr__(self, "options", tuple(self.options))
         names = [p.name for p in self.params] + [o.name for o in self.options]
@@ -225,7 +250,9 @@ class EffectGroup:
     params : (m, P) float32, named columns via :meth:`param`
     descendant_start : (K + 1,) int32, descendants : (E,) int32
         For post effects: joint ``k``'s descendants are ``descendants[descendant_start[k]:
-        descendant_start[k + 1]]`` in increasing order (empty for pre effects).
+        descendant_start[k + 1]]`` in increasing order (empty for pre effects). For chain-scope
+        effects ``descendants`` lists, in increasing order, every joint below the group's joints
+        that is not one of them (what the stage recomputes after the call).
     """
 
     kind: EffectKind
@@ -336,7 +363,7 @@ def create_group(kind: EffectKind, model, entities, rows, *, joints=None, seed=0
         if name not in known_params and name not in known_options:
             raise ApiError(_unknown(kind, name))
     if joints is None:
-        joints = kind.default_joints(sk)
+        joints = role_joints(model, kind.default_roles, kind.name) if kind.default_roles else kind.default_joints(sk)
     idx = resolve_joints(sk, joints, kind.name)
     options = {o.name: _option_value(o, params.get(o.name, o.default), kind.name) for o in kind.options}
     row = [draw_value(params.get(p.name, p.default), seed, f"{kind.name}.{p.name}", keys, int(p.size))
@@ -354,7 +381,11 @@ def create_group(kind: EffectKind, model, entities, rows, *, joints=None, seed=0
                        f"got shape {data.shape}")
     if data.shape[1] == 0:
         data = np.zeros((len(idx), 1))
-    if kind.stage == "post":
+    if kind.scope == "chain":
+        below = sorted(set().union(*(map(int, sk.descendants(int(j))) for j in idx)) - {int(j) for j in idx})
+        start = np.array([0, len(below)], np.int32)
+        desc = np.asarray(below, np.int32)
+    elif kind.stage == "post":
         lists = [sk.descendants(int(j)) for j in idx]
         start = np.zeros(len(idx) + 1, np.int32)
         start[1:] = np.cumsum([len(d) for d in lists])
@@ -368,6 +399,30 @@ def create_group(kind: EffectKind, model, entities, rows, *, joints=None, seed=0
 
 
 # -- choosing joints ---------------------------------------------------------------------------
+
+def role_joints(model, roles, kind_name: str = "effect") -> list:
+    """Joint indices of the humanoid ``roles`` that ``model``'s profile has (``"spine"`` and
+    ``"neck"`` expand to their chains), in order; for a skeleton that is not a humanoid, the
+    joints whose names clearly say those roles; ApiError when there are none."""
+    from .profile import model_profile
+
+    prof = model_profile(model)
+    found = prof.joints(roles) if prof.ok else []
+    if not found:  # not a humanoid: the joints whose names say those roles
+        from .joint_names import normalize_name, role_strengths
+
+        for role in roles:
+            side, base = role.split("_", 1) if role.split("_", 1)[0] in ("left", "right") else ("", role)
+            for j, name in enumerate(model.skeleton.names):
+                info = normalize_name(name)
+                if info.side == side and role_strengths(info).get(base, 0.0) >= 0.8 and j not in found:
+                    found.append(j)
+    if not found:
+        raise ApiError(f"effect {kind_name!r}: no joint plays the {' or '.join(roles)} role in the humanoid profile "
+                       f"of {getattr(model, 'name', 'this model')!r} (roles found: {', '.join(prof.roles) or 'none'}); "
+                       f"pass joints=[...] explicitly")
+    return found
+
 
 def subtree(skeleton, name: str, include_root: bool = True) -> list:
     """Names of the joint ``name`` (when ``include_root``) and all its descendants, in index order.

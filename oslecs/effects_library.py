@@ -1,9 +1,11 @@
-"""The built-in effect kinds: lean, sway, limp, look_at, jitter, proportions.
+"""The built-in effect kinds: lean, sway, limp, look_at, jitter, proportions, two_bone_ik, aim_chain.
 
 Each kind below is documented with its parameters (per character, any value form of
 :func:`oslecs.random.draw_value`) and static options (the same for the whole group). Angles are
 degrees in parameters and radians inside the functions; "rest frame" is the joint's frame in the
-rest pose without its own scale (:func:`oslecs.effects.rest_frames`).
+rest pose without its own scale (:func:`oslecs.effects.rest_frames`). Default joints come from
+the model's humanoid profile (:mod:`oslecs.profile`), so they are found whatever the rig calls
+them: the head of CesiumMan is ``Skeleton_neck_joint_2``.
 """
 
 from __future__ import annotations
@@ -14,16 +16,12 @@ from types import MappingProxyType
 import numpy as np
 from numba import njit
 
-from .effects import EFFECT_JIT, EffectKind, Option, Param, find_joints, local_axes, rotate_local, rotate_world
+from .effects import EFFECT_JIT, EffectKind, Option, Param, local_axes, rotate_local, rotate_world
 from .errors import ApiError
+from .ik import solve_aim_chain, solve_two_bone
 
 _DEG = math.pi / 180.0
 _TWO_PI = 2.0 * math.pi
-
-SPINE_WORDS = ("spine", "chest", "torso", "abdomen", "back")
-NECK_WORDS = ("neck",)
-LEFT_UPPER_LEG_WORDS = ("upleg", "thigh", "hip", "leg")
-HEAD_WORDS = ("head",)
 
 
 def _axis_and_weights(skeleton, joints, options):
@@ -43,17 +41,13 @@ def lean_fn(time, phase, params, k, joint_data, translation, rotation, scale):
     rotate_local(rotation, joint_data[0], joint_data[1], joint_data[2], params[0] * _DEG * joint_data[3])
 
 
-def spine_joints(skeleton):
-    return find_joints(skeleton, "lean", SPINE_WORDS)
-
-
 LEAN = EffectKind(
     "lean", "pre", lean_fn,
     params=(Param("angle", 10.0, "degrees", "total forward lean, spread equally over the joints"),),
     options=(Option("axis", (1.0, 0.0, 0.0), "model-space rotation axis (default: the lateral axis +X)"),),
-    joint_data=_axis_and_weights, default_joints=spine_joints,
+    joint_data=_axis_and_weights, default_roles=("spine", "chest"),
     doc="Tired forward lean of the spine: joint k turns by angle / K about the model-space axis "
-        "(expressed in its rest frame). Default joints: names containing spine, chest, torso, abdomen or back.")
+        "(expressed in its rest frame). Default joints: the profile's spine chain and chest.")
 
 
 # -- sway ----------------------------------------------------------------------------------------
@@ -64,19 +58,15 @@ def sway_fn(time, phase, params, k, joint_data, translation, rotation, scale):
     rotate_local(rotation, joint_data[0], joint_data[1], joint_data[2], angle)
 
 
-def spine_and_neck_joints(skeleton):
-    return find_joints(skeleton, "sway", SPINE_WORDS + NECK_WORDS)
-
-
 SWAY = EffectKind(
     "sway", "pre", sway_fn,
     params=(Param("amplitude", 4.0, "degrees", "peak total sway angle, spread equally over the joints"),
             Param("frequency", 0.3, "Hz", "oscillations per second of world time"),
             Param("phase", 0.0, "radians", "phase of the oscillation at time 0")),
     options=(Option("axis", (0.0, 0.0, 1.0), "model-space sway axis (default: the forward axis +Z)"),),
-    joint_data=_axis_and_weights, default_joints=spine_and_neck_joints,
+    joint_data=_axis_and_weights, default_roles=("spine", "chest", "neck"),
     doc="Drunken sway: joint k turns by amplitude / K * sin(2 pi frequency time + phase) about the axis. "
-        "Default joints: spine (spine, chest, torso, abdomen, back) and neck names.")
+        "Default joints: the profile's spine chain, chest and neck chain.")
 
 
 # -- limp ----------------------------------------------------------------------------------------
@@ -88,10 +78,6 @@ def limp_fn(time, phase, params, k, joint_data, translation, rotation, scale):
     rotate_local(rotation, joint_data[0], joint_data[1], joint_data[2], params[0] * _DEG * factor)
 
 
-def left_upper_leg(skeleton):
-    return find_joints(skeleton, "limp", LEFT_UPPER_LEG_WORDS, side="left", first=True)
-
-
 LIMP = EffectKind(
     "limp", "pre", limp_fn,
     params=(Param("angle", 12.0, "degrees", "rotation offset of the leg"),
@@ -99,9 +85,9 @@ LIMP = EffectKind(
                   "following the gait phase; 0: constant offset (values between mix the two)"),
             Param("phase_offset", 0.0, "cycles", "where in the gait cycle the offset peaks (0.25: at phase 0)")),
     options=(Option("axis", (1.0, 0.0, 0.0), "model-space rotation axis (default: the lateral axis +X)"),),
-    joint_data=_axis_only, default_joints=left_upper_leg,
+    joint_data=_axis_only, default_roles=("left_upper_leg",),
     doc="Limp: a rotation offset on one leg joint, optionally locked to the gait phase (layer 0's normalised "
-        "clip time). Default joint: the first left joint named like UpLeg, else Thigh, else Hip, else Leg.")
+        "clip time). Default joint: the profile's left upper leg.")
 
 
 # -- look_at (post) ------------------------------------------------------------------------------
@@ -139,21 +125,15 @@ def _forward_axes(skeleton, joints, options):
     return f / n
 
 
-def head_joint(skeleton):
-    names = find_joints(skeleton, "look_at", HEAD_WORDS)
-    plain = [n for n in names if not any(w in n.lower() for w in ("end", "top", "site", "nub"))]
-    return (plain or names)[:1]
-
-
 LOOK_AT = EffectKind(
     "look_at", "post", look_at_fn,
     params=(Param("target", (0.0, 0.0, 0.0), "world units", "point to look at (x, y, z)", size=3),
             Param("limit", 60.0, "degrees", "largest turn away from the animated direction"),
             Param("weight", 1.0, "0..1", "fraction of the (limited) turn applied")),
     options=(Option("forward", (0.0, 0.0, 1.0), "the joint's forward direction in model space, rest pose"),),
-    joint_data=_forward_axes, default_joints=head_joint,
+    joint_data=_forward_axes, default_roles=("head",),
     doc="Head look-at: turns the joint's world matrix about its origin, from its animated forward towards the "
-        "target, by min(angle, limit) * weight; its descendants follow. Default joint: the first named like head.")
+        "target, by min(angle, limit) * weight; its descendants follow. Default joint: the profile's head.")
 
 
 # -- jitter --------------------------------------------------------------------------------------
@@ -193,5 +173,89 @@ PROPORTIONS = EffectKind(
         "part with joints=subtree(skeleton, 'LeftUpLeg', include_root=False) or names. Default joints: all.")
 
 
+# -- two_bone_ik (post, chain) -------------------------------------------------------------------
+
+@njit(**EFFECT_JIT)
+def two_bone_ik_fn(time, phase, params, joint_data, joints, pose):
+    solve_two_bone(pose, joints[0], joints[1], joints[2], params[0], params[1], params[2], params[3], params[4],
+                   joint_data[0, 0], joint_data[0, 1], joint_data[0, 2], params[5], params[6], params[7], params[8],
+                   joint_data[0, 3])
+
+
+def _two_bone_data(skeleton, joints, options):
+    """``(3, 4)``: row 0 is the bend direction in the upper joint's rest frame and keep_end."""
+    if len(joints) != 3:
+        raise ApiError(f"effect 'two_bone_ik': takes 3 joints (upper, middle, end: hip, knee, ankle), got {len(joints)}")
+    u, m, e = (int(j) for j in joints)
+    if u not in skeleton.descendants(m).tolist() and m not in skeleton.descendants(u).tolist():
+        raise ApiError(f"effect 'two_bone_ik': the middle joint {skeleton.names[m]!r} is not below the upper joint "
+                       f"{skeleton.names[u]!r}")
+    pos = skeleton.rest_world[:, :3, 3]
+    line = pos[e] - pos[u]
+    off = (pos[m] - pos[u]) - line * ((pos[m] - pos[u]) @ line) / max(line @ line, 1e-12)
+    chain = np.linalg.norm(pos[m] - pos[u]) + np.linalg.norm(pos[e] - pos[m])
+    bend = np.asarray(options["bend"], np.float64)
+    if not np.any(bend) and np.linalg.norm(off) > 1e-3 * chain:
+        bend = off  # bent at rest: bend the same way
+    elif not np.any(bend):
+        bend = np.array([0.0, 0.0, 1.0])
+    local = np.linalg.solve(skeleton.rest_world[u, :3, :3], bend)
+    out = np.zeros((3, 4))
+    out[0, :3] = local / max(np.linalg.norm(local), 1e-12)
+    out[0, 3] = float(options["keep_end"])
+    return out
+
+
+TWO_BONE_IK = EffectKind(
+    "two_bone_ik", "post", two_bone_ik_fn, scope="chain",
+    params=(Param("target", (0.0, 0.0, 0.0), "world units", "where the end joint goes (x, y, z)", size=3),
+            Param("weight", 1.0, "0..1", "0: the animated pose, 1: the end at the target"),
+            Param("soft", 0.02, "fraction", "share of the chain's length over which an out-of-reach target is "
+                  "approached softly (0: straighten fully and stop)"),
+            Param("pole", (0.0, 0.0, 0.0), "world units", "a point the middle joint turns towards", size=3),
+            Param("pole_weight", 0.0, "0..1", "0: keep the animated bend plane, 1: bend towards the pole")),
+    options=(Option("bend", (0.0, 0.0, 0.0), "model-space direction the middle joint moves when a straight chain "
+                    "bends (default: as bent at rest, else +Z)"),
+             Option("keep_end", 1.0, "1: the end keeps its world rotation (a planted foot stays flat); 0: it turns "
+                    "with the middle bone")),
+    joint_data=_two_bone_data, default_roles=("left_upper_leg", "left_lower_leg", "left_foot"),
+    doc="Two-bone IK (oslecs.ik.solve_two_bone): hip, knee and ankle (or shoulder, elbow, wrist) turned so that the "
+        "end reaches the target, bone lengths kept, no hyper-extension. Default joints: the profile's left leg.")
+
+
+# -- aim_chain (post, chain) ---------------------------------------------------------------------
+
+@njit(**EFFECT_JIT)
+def aim_chain_fn(time, phase, params, joint_data, joints, pose):
+    k = joints.shape[0] - 1
+    solve_aim_chain(pose, joints, joint_data[:, 3], joint_data[k, 0], joint_data[k, 1], joint_data[k, 2],
+                    params[0], params[1], params[2], params[3] * _DEG, params[4])
+
+
+def _aim_data(skeleton, joints, options):
+    """``(K, 4)``: the rest forward in each joint's frame, and its share of the turn."""
+    f = np.asarray(options["forward"], np.float64)
+    if not np.any(f):
+        raise ApiError("effect 'aim_chain': forward must not be the zero vector")
+    lin = skeleton.rest_world[np.asarray(joints), :3, :3]
+    local = np.linalg.solve(lin, np.broadcast_to(f, (len(joints), 3))[..., None])[..., 0]
+    local /= np.maximum(np.linalg.norm(local, axis=1, keepdims=True), 1e-12)
+    ramp = np.linspace(1.0, float(options["top_share"]), len(joints)) if len(joints) > 1 else np.ones(1)
+    return np.concatenate([local, (ramp / ramp.sum())[:, None]], axis=1)
+
+
+AIM_CHAIN = EffectKind(
+    "aim_chain", "post", aim_chain_fn, scope="chain",
+    params=(Param("target", (0.0, 0.0, 0.0), "world units", "point to look at (x, y, z)", size=3),
+            Param("limit", 70.0, "degrees", "largest total turn away from the animated direction"),
+            Param("weight", 1.0, "0..1", "fraction of the (limited) turn applied")),
+    options=(Option("forward", (0.0, 0.0, 1.0), "the last joint's forward direction in model space, rest pose"),
+             Option("top_share", 2.0, "how much more the last joint turns than the first (shares ramp linearly)")),
+    joint_data=_aim_data, default_roles=("spine", "chest", "neck", "head"),
+    doc="Look-at spread over a chain (oslecs.ik.solve_aim_chain): the last joint faces the target, the turn shared "
+        "from the first joint to the last. Default joints: the profile's spine, chest, neck and head.")
+
+
 #: The built-in kinds by name; :meth:`oslecs.World.effect_kinds` starts from a copy.
-BUILTIN_EFFECTS = MappingProxyType({k.name: k for k in (LEAN, SWAY, LIMP, LOOK_AT, JITTER, PROPORTIONS)})
+BUILTIN_EFFECTS = MappingProxyType({k.name: k for k in (LEAN, SWAY, LIMP, LOOK_AT, JITTER, PROPORTIONS, TWO_BONE_IK,
+                                                        AIM_CHAIN)})

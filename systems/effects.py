@@ -40,14 +40,22 @@ def apply_post_effects(table, dt: float = 0.0) -> None:
     For each character and joint ``j`` of a group: ``fn(time, phase, params[r], k, joint_data[k],
     M[j])`` changes the joint's world matrix in place, then only ``j``'s descendants are
     recomputed, ``M[d] = M[parent[d]] @ T(t_d) @ R(q_d) @ S(s_d)`` in increasing index order
-    (the group's precomputed descendant list); every other joint is left untouched.
+    (the group's precomputed descendant list); every other joint is left untouched. A chain-scope
+    group calls ``fn(time, phase, params[r], joint_data, joints, M)`` once per character, then
+    recomputes the joints below its joints that are not its own.
     """
     clip, sample_time, lt, lr, ls, model = live(table, "apply_post_effects", *_PRE_COLUMNS, "model_matrices")
     rt = table.runtime
     for g in table.effects:
         if g.kind.stage == "post" and len(g.rows):
             rows, params = _due_members(table, g)
-            if len(rows):
+            if not len(rows):
+                continue
+            if g.kind.scope == "chain":
+                chain = _kernels(g.kind.function)[2]
+                chain(rows, g.joints, g.joint_data, params, float(table.time), clip, sample_time, rt.durations,
+                      rt.parents, g.descendants, lt, lr, ls, model)
+            else:
                 post = _kernels(g.kind.function)[1]
                 post(rows, g.joints, g.joint_data, params, float(table.time), clip, sample_time, rt.durations,
                      rt.parents, g.descendant_start, g.descendants, lt, lr, ls, model)
@@ -73,8 +81,8 @@ def _phase(clip, sample_time, durations, i):
 
 
 def _kernels(fn):
-    """``(pre, post)`` stage kernels with the effect function ``fn`` compiled in, made once per
-    function (each compiled on first use).
+    """``(pre, post, chain)`` stage kernels with the effect function ``fn`` compiled in, made once
+    per function (each compiled on first use).
 
     ``fn`` is a constant of each kernel rather than an argument: numba types a function argument
     on every call (16 us per group and frame, measured, more than the work of a small crowd)."""
@@ -102,8 +110,18 @@ def _kernels(fn):
                         d = desc[e]
                         store_product(joint_rows(model, i, parents[d]), local_matrix(lt, lr, ls, i, d), model, i, d)
 
-        kernels = _BY_FUNCTION[fn] = (apply_pre, apply_post)
+        @njit(parallel=True, **_KERNEL_JIT)
+        def apply_chain(rows, joints, joint_data, params, time, clip, sample_time, durations, parents, below,
+                        lt, lr, ls, model):
+            for r in prange(rows.shape[0]):
+                i = rows[r]
+                fn(time, _phase(clip, sample_time, durations, i), params[r], joint_data, joints, model[i])
+                for e in range(below.shape[0]):
+                    d = below[e]
+                    store_product(joint_rows(model, i, parents[d]), local_matrix(lt, lr, ls, i, d), model, i, d)
+
+        kernels = _BY_FUNCTION[fn] = (apply_pre, apply_post, apply_chain)
     return kernels
 
 
-_BY_FUNCTION = {}  # effect function -> (pre, post) kernels; the kinds of a process are few
+_BY_FUNCTION = {}  # effect function -> (pre, post, chain) kernels; the kinds of a process are few

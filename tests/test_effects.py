@@ -563,7 +563,7 @@ def test_a_kind_without_default_joints_on_a_skeleton_without_such_names():
     model = Model("plain", sk, random_mesh(rng, sk, 6, 1), {})
     world = World()
     ids = world.spawn(model, 2)
-    for kind, words in (("lean", "spine"), ("sway", "neck"), ("limp", "left joint named like upleg"),
+    for kind, words in (("lean", "spine or chest"), ("sway", "spine or chest or neck"), ("limp", "left_upper_leg"),
                         ("look_at", "head")):
         with pytest.raises(ApiError, match=f"{kind}.*{words}.*joints="):
             world.add_effect(ids, kind)
@@ -585,7 +585,8 @@ def test_bad_kinds():
 
 
 def test_the_library_is_documented():
-    assert set(BUILTIN_EFFECTS) == {"lean", "sway", "limp", "look_at", "jitter", "proportions"}
+    assert set(BUILTIN_EFFECTS) == {"lean", "sway", "limp", "look_at", "jitter", "proportions", "two_bone_ik",
+                                    "aim_chain"}
     for kind in BUILTIN_EFFECTS.values():
         assert kind.doc and all(p.unit and p.doc for p in kind.params)
         assert kind.name in kind.describe()

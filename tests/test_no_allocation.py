@@ -16,6 +16,7 @@ from numba.core.dispatcher import Dispatcher
 
 import oslecs.attachments
 import oslecs.effects_library
+import oslecs.ik
 import systems.blending
 import systems.clock
 import systems.effects
@@ -29,7 +30,7 @@ from oslecs.effects import BUILTIN_EFFECTS
 from tests.synth import random_model
 
 MODULES = (systems.update_rate, systems.clock, systems.pose_sharing, systems.sampling, systems.blending,
-           systems.local_to_model, systems.skinning, oslecs.attachments, oslecs.effects_library)
+           systems.local_to_model, systems.skinning, oslecs.attachments, oslecs.effects_library, oslecs.ik)
 ALLOCATOR = re.compile(r"call [^\n]*@\"?(NRT_MemInfo_alloc\w*|NRT_MemInfo_new\w*|NRT_Allocate\w*)")
 
 
@@ -39,8 +40,12 @@ def _run_every_stage():
     ids = world.spawn(person, 2 * 16 + 3, clip="c0")  # two blocks and single characters in skinning
     world.set_update_rate(ids, np.where(np.arange(len(ids)) % 3 == 0, 2, 1))  # held rows, moved below
     world.set_pose_sharing(ids[:12], 0.5)
-    for joint, kind in enumerate(BUILTIN_EFFECTS, start=2):  # every built-in effect, pre and post
-        world.add_effect(ids, kind, [f"j{joint}"])
+    sk = person.skeleton
+    chain = next([int(sk.parents[sk.parents[j]]), int(sk.parents[j]), j] for j in range(sk.num_joints)
+                 if sk.parents[j] >= 0 and sk.parents[sk.parents[j]] >= 0)
+    for joint, kind in enumerate(BUILTIN_EFFECTS, start=2):  # every built-in effect, pre, post and chain
+        joints = chain if kind in ("two_bone_ik", "aim_chain") else [f"j{joint}"]
+        world.add_effect(ids, kind, joints, **({"target": (0.1, 0.2, 0.3)} if kind == "two_bone_ik" else {}))
     world.attach(world.spawn(prop, 3), ids[:3], "j5")
     placement = world.table(person).columns["placement"]
     serial_max = systems.clock.SERIAL_MAX
@@ -61,8 +66,8 @@ def _kernels():
         for name, obj in vars(module).items():
             if isinstance(obj, Dispatcher) and obj.signatures and obj.py_func.__module__ == module.__name__:
                 found[f"{module.__name__}.{name}"] = obj
-    for pre, post in systems.effects._BY_FUNCTION.values():
-        for kernel in (pre, post):
+    for kernels in systems.effects._BY_FUNCTION.values():  # (pre, post, chain)
+        for kernel in kernels:
             if kernel.signatures:
                 found[f"systems.effects.{kernel.py_func.__name__}({id(kernel):x})"] = kernel
     return found
@@ -114,5 +119,5 @@ def test_the_frames_kernels_call_no_allocator():
                 "systems.pose_sharing._copy", "oslecs.attachments._place"}
     expected |= {f"oslecs.effects_library.{kind.function.py_func.__name__}" for kind in BUILTIN_EFFECTS.values()}
     assert expected <= names, expected - names
-    assert sum(name.startswith("systems.effects.") for name in names) >= 2  # apply_pre, apply_post
+    assert sum(name.startswith("systems.effects.") for name in names) >= 3  # apply_pre, apply_post, apply_chain
     assert not allocating
