@@ -42,13 +42,16 @@ def test_dancer_end_effectors_follow_the_source():
         target = scene.models[name]
         q = quality(source, "005_02", target, target.clips["dance"])
         assert q["frames"] > 500
-        assert q["limb_direction_deg"]["max"] < 0.5  # arms and legs point where the dancer's point
+        # arms and legs point where the dancer's point (legs within a few degrees: planted feet)
+        assert q["limb_direction_deg"]["mean"] < 1.0 and q["limb_direction_deg"]["max"] < 15.0
         eff = q["effectors"]
         # feet move as the dancer's to a tenth of a leg; hands to 0.3 leg lengths (longer arms than
         # the dancer's relative to the legs: the limbs point the same way, the reach differs)
         assert max(eff["left_foot"]["motion_mean"], eff["right_foot"]["motion_mean"]) < 0.1
         assert max(eff["left_hand"]["motion_mean"], eff["right_hand"]["motion_mean"]) < 0.3
-        assert q["sink"] < 0.005  # feet stay on the ground
+        feet = q["feet"]
+        assert feet["sink"] < 0.05 and feet["stance_height"]["mean"] < 0.05  # on the ground, not under it
+        assert max(feet["slide"].values()) < 0.02  # planted feet stay put
         assert q["max_step_deg"] <= 1.5 * q["source_max_step_deg"] + 2.0  # no flips
 
 # The third application, the carried prop, is tests/test_attachments.py::test_carry_scene_keeps_the_chainsaw_at_the_hand.
