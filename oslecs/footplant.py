@@ -23,7 +23,7 @@ CONTACT_SPEED = 0.6
 MIN_CONTACT_S = 0.06
 #: A planted foot that drifts this far (leg lengths) from where it was planted has moved on: the
 #: contact ends there, and a new one may begin a blend time later (video estimates shuffle).
-MAX_DRIFT = 0.05
+MAX_DRIFT = 0.25
 _EPS_S = 1e-4  # times compared with a tolerance: key times may be float32 copies of these
 #: Planted feet blend in and out of the lock over this long (seconds).
 BLEND_S = 0.1
@@ -82,13 +82,21 @@ def ground_velocity(feet, up, leg_length, times, *, height=CONTACT_HEIGHT, speed
     return vc
 
 
-def foot_contacts(positions, up, leg_length, times, *, height=CONTACT_HEIGHT, speed=CONTACT_SPEED,
+def low_frames(positions, up, leg_length, *, height=CONTACT_HEIGHT) -> np.ndarray:
+    """``(F,) bool``: frames where the joint at ``positions (F, 3)`` is within ``height`` leg
+    lengths of its lowest height in the clip (its 5th percentile, robust to a glitch or an added
+    T-pose frame)."""
+    return _low(np.asarray(positions, np.float64) @ np.asarray(up, np.float64), leg_length, height)
+
+
+def foot_contacts(positions, up, leg_length, times, *, toe=None, height=CONTACT_HEIGHT, speed=CONTACT_SPEED,
                   min_time=MIN_CONTACT_S, drift=MAX_DRIFT, ground=None) -> np.ndarray:
     """``(F,) bool``: frames where the joint at ``positions (F, 3)`` (an ankle) is planted.
 
-    Planted: within ``height`` leg lengths of its lowest height in the clip (its 5th percentile,
-    robust to a glitch or an added T-pose frame) and moving horizontally slower than ``speed``
-    leg lengths per second; gaps shorter than ``min_time`` seconds are closed; a contact ends
+    Planted: the ankle, or the ``toe (F, 3)`` if given (a foot standing on its ball, heel
+    raised), within ``height`` leg lengths of its lowest height in the clip (:func:`low_frames`),
+    and the ankle moving horizontally slower than ``speed`` leg lengths per second; gaps
+    shorter than ``min_time`` seconds are closed; a contact ends
     where the foot has drifted ``drift`` leg lengths from where it was planted (the next may
     start :data:`BLEND_S` later); contacts shorter than ``min_time`` are dropped. ``ground``:
     the ground's velocity (:func:`ground_velocity`; default still): speeds and drifts are taken
@@ -105,7 +113,10 @@ def foot_contacts(positions, up, leg_length, times, *, height=CONTACT_HEIGHT, sp
     if ground is not None:
         flat = flat - np.outer(t - t[0], ground)
     v = _velocity(flat, t)
-    c = _low(h, leg_length, height) & (np.linalg.norm(v, axis=1) < speed * leg_length)
+    low = _low(h, leg_length, height)
+    if toe is not None:
+        low |= low_frames(toe, up, leg_length, height=height)
+    c = low & (np.linalg.norm(v, axis=1) < speed * leg_length)
     for a, b in _runs(~c):  # short gaps inside a contact
         if 0 < a and b < n and t[b - 1] - t[a] < min_time - _EPS_S:
             c[a:b] = True
@@ -144,6 +155,18 @@ def floor_heights(points, up, at, leg_length):
             q = at - np.outer(at @ up, up)
             return coef[0] * (q @ e1) + coef[1] * (q @ e2) + coef[2]
     return np.full(len(at), float(np.median(h)))
+
+
+def contact_weights(contact, times, *, blend=BLEND_S) -> np.ndarray:
+    """``(F,)``: 1 during a contact, ramping linearly to 0 over ``blend`` seconds on each side
+    (the weight of :func:`lock_targets`' locks)."""
+    t = np.asarray(times, np.float64)
+    weights = np.zeros(len(t))
+    for a, b in _runs(contact):
+        dist = np.where(t < t[a], t[a] - t, np.where(t > t[b - 1], t - t[b - 1], 0.0))
+        w = np.clip(1.0 - dist / blend, 0.0, 1.0) if blend > 0 else (dist == 0).astype(float)
+        weights = np.maximum(weights, w)
+    return weights
 
 
 def lock_targets(free, contact, up, times, heights, *, blend=BLEND_S, ground=None):

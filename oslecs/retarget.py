@@ -85,9 +85,10 @@ from .transforms import matrix_to_quat, quat_to_matrix
 SWING_SLACK = 0.03
 
 
-#: The most a foot turns about its ankle to keep its toe or heel above the ground (degrees);
-#: a foot that would need more stays as it is (its ankle is too low to be saved by turning it).
-MAX_FOOT_TURN_DEG = 35.0
+#: The most a foot turns about its ankle to keep its toe or heel above the ground (degrees): a
+#: long foot pointed as steeply as a source's on tiptoe needs much of this; one that needs more
+#: turns this far (its ankle is too low to be saved by turning it).
+MAX_FOOT_TURN_DEG = 60.0
 
 
 class RetargetWarning(UserWarning):
@@ -370,7 +371,9 @@ class _Job:
             if not vt:  # an end joint (hand, head, toe): its own bone, where both skeletons show it
                 et, es = bone_end(tsk, self.pt0, j, self.t_mesh), bone_end(self.ssk, self.ps_ref, src[j], self.s_mesh)
                 if et is not None and es is not None:
-                    vt, vs = [et - self.pt0[j]], [a @ (es - self.ps_ref[src[j]])]
+                    bt, bs = et - self.pt0[j], a @ (es - self.ps_ref[src[j]])
+                    if np.linalg.norm(bt) > 1e-4 * scale_t and np.linalg.norm(bs) > 1e-4 * scale_s:
+                        vt, vs = [bt], [bs]
             comp[j] = _fit(vt, vs, self.children) if vt else inherited
         rs = _rotations(self.ws)
         wt = np.empty((nf, nt, 3, 3))
@@ -459,7 +462,7 @@ class _Job:
             prof, pos = (self.tp, self.pt0) if target else (self.sp, self.ps_ref @ self.a.T)
             if not target and self.sp.reference_clip and self.contacts():
                 pitches = []
-                for side, c in self.contacts().items():
+                for side, c in self.heel_down().items():
                     f, toe = prof.roles[f"{side}_foot"], prof.roles.get(f"{side}_toe")
                     kids = [int(k) for k in self.ssk.children(f) if not self.s_mesh[k]]
                     end = toe if toe is not None else (kids[0] if kids else None)
@@ -493,6 +496,11 @@ class _Job:
             vt, vs = self.foot_vector(side, True), self.foot_vector(side, False)
             if ft is None or self.src[ft] < 0 or vt is None or vs is None:
                 continue
+            if self.sp.reference_clip:
+                flat = self.flat_foot_compensation(side, fwd if heading(vt) is None else heading(vt))
+                if flat is not None:
+                    out[ft] = flat
+                    continue
             ht, hs = heading(vt), heading(vs)
             ht = fwd if ht is None else ht
             hs = ht if hs is None else hs
@@ -502,6 +510,44 @@ class _Job:
             want = pitch(vs) + (pt - ps)
             out[ft] = _axis_rotation(lateral, pitch(vt) - want) @ yaw
         return out
+
+    def flat_foot_compensation(self, side, rest_heading):
+        """The compensation of a foot that makes the target's stand as at rest (its sole's own
+        pitch and roll) in the frames where the source's stands flat, turned to the source
+        foot's heading there: the mean over the planted frames with the ankle and toe low. For
+        a source whose rest pose is no figure: its reference frame may show the foot on its toe
+        or rolled, which a bone direction alone cannot undo. None without such frames."""
+        from .footplant import low_frames
+
+        f_s = self.sp.roles[f"{side}_foot"]
+        flat = self.heel_down().get(side)
+        if flat is None or rest_heading is None:
+            return None
+        toe = self.sp.roles.get(f"{side}_toe")
+        kids = [int(k) for k in self.ssk.children(f_s) if not self.s_mesh[k]]
+        end = toe if toe is not None else (kids[0] if kids else None)
+        if end is None:
+            return None
+        ls = leg_length(self.ps_ref, self.sp.roles) or 1.0
+        toe_pos = self.ws[:, end, :3, 3] @ self.a.T
+        frames = np.flatnonzero(flat & low_frames(toe_pos, self.up, ls))
+        if len(frames) < 3:
+            return None
+        up, a = self.up, self.a
+        rs = _rotations(self.ws[frames, f_s])
+        v = toe_pos[frames] - self.ws[frames, f_s, :3, 3] @ a.T
+        v -= np.outer(v @ up, up)
+        n = np.linalg.norm(v, axis=1)
+        keep = n > 1e-9 * ls
+        if keep.sum() < 3:
+            return None
+        total = np.zeros((3, 3))
+        for r, h in zip(rs[keep], v[keep] / n[keep, None]):
+            d = a @ r @ self.rs_ref[f_s].T @ a.T
+            yaw = _axis_rotation(up, float(np.arctan2(np.cross(rest_heading, h) @ up, rest_heading @ h)))
+            total += d.T @ yaw
+        u, _, vt = np.linalg.svd(total)
+        return u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
 
     # -- translations --------------------------------------------------------------------------
     def fk(self):
@@ -531,9 +577,9 @@ class _Job:
     def contacts(self) -> dict:
         """``{side: (F,) bool}``: frames where the source's foot on that side is planted."""
         if not hasattr(self, "_contacts"):
-            from .footplant import foot_contacts, ground_velocity
+            from .footplant import foot_contacts, ground_velocity, low_frames
 
-            self._contacts = {}
+            self._contacts, self._heel_down = {}, {}
             ls = leg_length(self.ps_ref, self.sp.roles)
             feet = {side: self.ws[:, self.sp.roles[f"{side}_foot"], :3, 3] @ self.a.T for side in SIDES
                     if f"{side}_foot" in self.sp.roles}
@@ -541,10 +587,20 @@ class _Job:
                 feet = {}
             self.source_ground = ground_velocity(list(feet.values()), self.up, ls or 1.0, self.times)
             for side, p in feet.items():
-                c = foot_contacts(p, self.up, ls, self.times, ground=self.source_ground)
+                toe = self.sp.roles.get(f"{side}_toe")
+                toe = None if toe is None else self.ws[:, toe, :3, 3] @ self.a.T
+                c = foot_contacts(p, self.up, ls, self.times, toe=toe, ground=self.source_ground)
                 if c.any():
                     self._contacts[side] = c
+                    flat = c & low_frames(p, self.up, ls)
+                    self._heel_down[side] = flat if flat.any() else c
         return self._contacts
+
+    def heel_down(self) -> dict:
+        """``{side: (F,) bool}``: the contacts' frames where the ankle, not only the toe, is low
+        (a foot standing flat: what the floor and the flat foot are measured from)."""
+        self.contacts()
+        return self._heel_down
 
     def target_ground(self, pos) -> np.ndarray | None:
         """Velocity of the ground under the target (None when the source's is still): that of
@@ -601,7 +657,8 @@ class _Job:
             # stand at rest.
             from .footplant import floor_heights
 
-            planted = np.concatenate([self.ws[c, sp.roles[f"{side}_foot"], :3, 3] @ a.T for side, c in contacts.items()])
+            planted = np.concatenate([self.ws[c, sp.roles[f"{side}_foot"], :3, 3] @ a.T
+                                      for side, c in self.heel_down().items()])
             self.floor = lambda at: floor_heights(planted, up, at, ls or 1.0)
             want = flat + (self.ground + self.rest_ankle() + s * (height - self.floor(pb)))[:, None] * up
         elif ground:
@@ -634,7 +691,9 @@ class _Job:
         _, wp = self.fk()
         self.trans.clear()
         base = wp[:, base_t].mean(axis=1)
-        flat = lambda v: v - np.outer(v @ up, up)  # noqa: E731
+        def flat(v):
+            return v - np.outer(v @ up, up)
+
         vb = flat(np.gradient(pb, self.times, axis=0))
         num = den = 0.0
         for side, c in contacts.items():
@@ -674,6 +733,9 @@ class _Job:
             lift = np.maximum(sa @ up - self.floor(sa), 0.0) * self.scale  # the heel rises as the source's
             heights.append(self.ground + self.rest_ankle() + lift)
 
+        if not np.any(self.source_ground):
+            self.foot_driven_root([(roles, contact) for _, roles, contact in legs])
+
         def make_locks():
             _, p = self.fk()
             ground = self.target_ground(p)
@@ -692,15 +754,14 @@ class _Job:
         _, pos = self.fk()
         floor = self.ground + self.rest_ankle()
         slack = SWING_SLACK * (leg_length(self.pt0, tp.roles) or 0.0)
-        axis = np.cross(up, tp.forward)
-        axis = axis / max(np.linalg.norm(axis), 1e-12)
+        _, axes = self.headings()
         for (side, (u, lo, f), contact), (targets, weights) in zip(legs, locks):
             # A free (swinging) foot whose ankle would go clearly below a standing ankle's height
             # is raised to it; a planted one goes to its lock; in between, a blend of the two.
             free = pos[:, f].copy()
             low = free @ up < floor - slack
             if low.any():  # swing the whole leg up about the hip (the knee keeps its bend) ...
-                turned, ok = _lift_about(free[low], pos[low, u], axis, up, floor)
+                turned, ok = _lift_about(free[low], pos[low, u], axes[low], up, floor)
                 raised = free[low] + np.outer(floor - free[low] @ up, up)  # ... else lift the foot
                 free[low] = np.where(ok[:, None], turned, raised)
             w = np.clip(weights, 0.0, 1.0)
@@ -713,6 +774,34 @@ class _Job:
             for j in (u, lo, f):
                 p = self.tsk.parents[j]
                 self.local[:, j] = r[:, j] if p < 0 else np.swapaxes(r[:, p], -1, -2) @ r[:, j]
+        self.ik_feet()
+
+    def foot_driven_root(self, legs):
+        """Move the hips horizontally so that, while a foot is planted, it stays where it is:
+        from frame to frame the hips move by the opposite of the planted foot's move relative
+        to them (the mean over both feet in double support); between contacts as the scaled
+        source's hips, blended over the contacts' ramps. The target's own legs, of other
+        proportions than the source's, thus carry it (module doc, 7)."""
+        from .footplant import contact_weights
+
+        hips, up = self.tp.roles["hips"], self.up
+        _, p = self.fk()
+
+        def flat(v):
+            return v - np.outer(v @ up, up)
+
+        step_src = np.diff(flat(p[:, hips]), axis=0)
+        num, wsum = np.zeros_like(step_src), np.zeros(len(step_src))
+        for (_, _, f), contact in legs:
+            w = contact_weights(contact, self.times)
+            w = 0.5 * (w[1:] + w[:-1])
+            num -= w[:, None] * np.diff(flat(p[:, f] - p[:, hips]), axis=0)
+            wsum += w
+        step = np.where(wsum[:, None] >= 1.0, num / np.maximum(wsum, 1.0)[:, None],
+                        num + (1.0 - np.minimum(wsum, 1.0))[:, None] * step_src)
+        moved = p[:, hips].copy()
+        moved[1:] += np.cumsum(step - step_src, axis=0)
+        self.trans[hips] = _hips_local(self.tsk, self.local, self.trans, hips, moved)
         self.ik_feet()
 
     def fit_stance(self, pos, legs, locks) -> bool:
@@ -784,16 +873,34 @@ class _Job:
         self.trans[hips] = _hips_local(self.tsk, self.local, self.trans, hips, wp[:, hips] - drop[:, None] * up)
         self.ik_feet()
 
+    def headings(self):
+        """``(heading (F, 3), lateral (F, 3))``: the body's level forward in each frame (the
+        hips' forward) and the axis a foot or leg pitches about (up x heading), unit."""
+        up = self.up
+        lin, _ = self.fk()
+        hips = self.tp.roles.get("hips")
+        heading = np.tile(self.tp.forward, (len(self.times), 1)) if hips is None else \
+            np.einsum("fab,b->fa", lin[:, hips] @ self.rt0[hips].T, self.tp.forward)
+        heading = heading - np.outer(heading @ up, up)
+        n = np.linalg.norm(heading, axis=1, keepdims=True)
+        heading = np.where(n > 1e-9, heading / np.maximum(n, 1e-12), self.tp.forward)
+        lateral = np.cross(up, heading)
+        return heading, lateral / np.maximum(np.linalg.norm(lateral, axis=1, keepdims=True), 1e-12)
+
     def clamp_feet(self):
-        """Turn each foot about its ankle (the body's lateral axis) where its toe or heel would
-        go below the ground: a rigid foot pointed like a source foot that bends at the toes."""
+        """Turn each foot about its ankle where its toe or heel would go below the ground (a
+        rigid foot pointed like a source foot that bends at the toes): about the foot's own
+        lateral axis, the toe going forwards as it rises and a heel backwards (a foot pointing
+        straight down turns about the body's lateral axis)."""
         if not hasattr(self, "ground"):
             return
         up = self.up
-        axis = np.cross(up, self.tp.forward)
-        axis = axis / max(np.linalg.norm(axis), 1e-12)
         lt = leg_length(self.pt0, self.tp.roles) or 1.0
         changed = False
+        _, body_lateral = self.headings()
+        lateral = np.cross(up, self.tp.forward)
+        lateral /= max(np.linalg.norm(lateral), 1e-12)
+        every = np.arange(len(self.times))
         for side in SIDES:
             f = self.tp.roles.get(f"{side}_foot")
             if f is None or self.src[f] < 0:
@@ -803,20 +910,30 @@ class _Job:
                 continue
             for _ in range(2):  # the toe, then the heel the first turn may have lowered
                 lin, pos = self.fk()
+                # the foot's own lateral axis, level (the body's where the foot is rolled on its side)
+                axes = np.einsum("fab,b->fa", lin[:, f] @ self.rt0[f].T, lateral)
+                axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), 1e-12)
+                axes -= np.outer(axes @ up, up)
+                n = np.linalg.norm(axes, axis=1, keepdims=True)
+                axes = np.where(n > 0.3, axes / np.maximum(n, 1e-12), body_lateral)
                 h = pos[:, below] @ up
-                low = h.argmin(axis=1)
-                need = self.ground - h[np.arange(len(h)), low]
+                lowest = np.asarray(below)[h.argmin(axis=1)]
+                need = self.ground - h[every, h.argmin(axis=1)]
                 frames = np.flatnonzero(need > 0.002 * lt)
                 if not len(frames):
                     break
+                # A joint in front of the ankle at rest (a toe) rises as the foot's nose turns up: a
+                # negative turn about up x forward; one behind (a heel) as the nose turns down.
+                ahead = (self.pt0[lowest] - self.pt0[f]) @ self.tp.forward >= 0
+                v = pos[every, lowest] - pos[:, f]
                 turn = np.zeros(len(self.times))
-                turn[frames] = _turn_to_height(pos[frames, np.asarray(below)[low[frames]]] - pos[frames, f],
-                                               self.ground - pos[frames, f] @ up, axis, up)
-                turn = np.where(np.abs(turn) <= np.radians(MAX_FOOT_TURN_DEG), turn, 0.0)  # no flip of a foot
+                turn[frames] = _turn_to_height(v[frames], self.ground - pos[frames, f] @ up, axes[frames], up,
+                                               np.where(ahead[frames], -1.0, 1.0))
+                turn = np.clip(turn, -np.radians(MAX_FOOT_TURN_DEG), np.radians(MAX_FOOT_TURN_DEG))
                 turn = self._ease(turn)
                 for fr in np.flatnonzero(turn):
                     p = self.tsk.parents[f]
-                    world = _axis_rotation(axis, turn[fr]) @ self.world_rotation(f, fr)
+                    world = _axis_rotation(axes[fr], turn[fr]) @ self.world_rotation(f, fr)
                     self.local[fr, f] = world if p < 0 else self.world_rotation(p, fr).T @ world
                     changed = True
         if changed:
@@ -860,25 +977,33 @@ class _Job:
         return Clip.from_tracks(label, self.tsk.num_joints, tracks, duration=duration, frame_count=len(self.times))
 
 
-def _turn_to_height(v, height, axis, up):
-    """Per row, the smallest angle (radians; 0 where impossible) turning the offset ``v (N, 3)``
-    about ``axis`` so that its component along ``up`` becomes ``height (N,)``."""
-    w = v - np.outer(v @ axis, axis)
+def _turn_to_height(v, height, axis, up, way=None):
+    """Per row, the angle (radians; 0 where impossible) turning the offset ``v (N, 3)`` about
+    ``axis`` (one, or one per row) until its component along ``up`` is ``height (N,)``: the first
+    such angle turning the way ``way (N,)`` says (+1 or -1: a foot turns the way its toe rises,
+    whatever its pose, so the turn never swaps sides from one frame to the next), by default the
+    way the height first moves towards its goal."""
+    axis = np.broadcast_to(axis, v.shape)
+    w = v - np.einsum("ij,ij->i", v, axis)[:, None] * axis
     c, sn = w @ up, np.cross(axis, w) @ up  # its height turned by t: c cos t + sn sin t
     want = height / np.maximum(np.hypot(c, sn), 1e-12)
     ok = np.abs(want) <= 1.0
     phi = np.arctan2(sn, c)
     d = np.arccos(np.clip(want, -1.0, 1.0))
-    turn = np.where(np.abs(phi + d) < np.abs(phi - d), phi + d, phi - d)
-    return np.where(ok, (turn + np.pi) % (2 * np.pi) - np.pi, 0.0)
+    if way is None:
+        way = np.where((height > c) == (sn >= 0), 1.0, -1.0)
+    two_pi = 2 * np.pi
+    first = np.minimum((way * (phi + d)) % two_pi, (way * (phi - d)) % two_pi)
+    return np.where(ok, way * first, 0.0)
 
 
 def _lift_about(points, pivots, axis, up, floor):
     """``(turned (N, 3), ok (N,))``: ``points`` turned about ``axis`` through ``pivots`` up to the
     height ``floor``, where that is possible."""
     v = points - pivots
-    turn = _turn_to_height(v, floor - pivots @ up, axis, up)
-    out = np.array([pivots[i] + _axis_rotation(axis, t) @ v[i] for i, t in enumerate(turn)])
+    axes = np.broadcast_to(axis, v.shape)
+    turn = _turn_to_height(v, floor - pivots @ up, axes, up)
+    out = np.array([pivots[i] + _axis_rotation(axes[i], t) @ v[i] for i, t in enumerate(turn)]).reshape(v.shape)
     return out, turn != 0.0
 
 

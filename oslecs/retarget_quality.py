@@ -164,7 +164,9 @@ def quality(source: Model, clip_name: str, target: Model, retargeted: Clip, join
         slide = {}
         sides = [s for s in SIDES if f"{s}_foot" in sroles]
         vg = ground_velocity([ps[:, sroles[f"{s}_foot"]] for s in sides], up, ls, times)
-        contacts = {s: foot_contacts(ps[:, sroles[f"{s}_foot"]], up, ls, times, ground=vg) for s in sides}
+        contacts = {s: foot_contacts(ps[:, sroles[f"{s}_foot"]], up, ls, times, ground=vg,
+                                     toe=ps[:, sroles[f"{s}_toe"]] if f"{s}_toe" in sroles else None)
+                    for s in sides}
         flat = {s: pt[:, troles[f"{s}_foot"]] - np.outer(pt[:, troles[f"{s}_foot"]] @ up, up) for s in sides}
         if np.any(vg):  # made in place: slides are measured against the target's moving ground
             vel = [np.gradient(flat[s], times, axis=0)[contacts[s]] for s in sides]
