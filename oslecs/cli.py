@@ -18,7 +18,9 @@ EXAMPLES = {
     "retarget": "examples:\n  oslecs retarget ../shared/assets/bvh/cmu_motionbuilder/walk.bvh "
                 "../shared/assets/gltf/khronos/CesiumMan.glb --print-map\n"
                 "  oslecs retarget ../shared/assets/bvh/cmu_3dsmax/131_01.bvh humanoid --out walk_humanoid.bvh\n"
-                "  oslecs retarget walk.bvh CesiumMan.glb --map leg_joint_L_5= --out cesium_walk.glb",
+                "  oslecs retarget walk.bvh CesiumMan.glb --map leg_joint_L_5= --out cesium_walk.glb\n"
+                "  oslecs retarget ../shared/assets/bvh/cmu_motionbuilder/walk.bvh "
+                "../shared/assets/gltf/quaternius/KnightCharacter.glb --preview knight_walk.mp4 --strict",
 }
 
 
@@ -38,10 +40,16 @@ def _validate(args) -> int:
     except SceneError as e:
         print(e.report(), file=sys.stderr)
         return 2
+    _print_warnings(scene)
     groups = scene.crowd
     print(f"{args.scene}: ok: {len(groups)} crowd group(s), {sum(g['count'] for g in groups)} characters, "
-          f"models {', '.join(scene.models)}")
+          f"models {', '.join(scene.models)}" + (f"; {len(scene.warnings)} warning(s)" if scene.warnings else ""))
     return 0
+
+
+def _print_warnings(scene) -> None:
+    for w in scene.warnings:
+        print(f"{scene.path}: warning: {w}", file=sys.stderr)
 
 
 def _run(args) -> int:
@@ -51,6 +59,7 @@ def _run(args) -> int:
     frames = parse_frames(args.frames) if args.frames else None
     resolution = parse_resolution(args.resolution) if args.resolution else None
     scene = read_scene(args.scene, assets=args.assets)
+    _print_warnings(scene)
     summary = run_scene(scene, out=args.out, frames=frames, resolution=resolution, quiet=args.quiet)
     if not args.quiet:
         print(f"wrote {summary['output']}: {summary['frames']} frames of {summary['characters']} characters in "
@@ -77,6 +86,13 @@ def _retarget(args) -> int:
     out = args.out
     if out and not out.lower().endswith((".bvh", ".glb")):
         raise ApiError(f"--out {out!r}: expected a .bvh or .glb file name")
+    if args.preview:
+        from pathlib import Path
+
+        from .video import WRITER_EXTENSIONS
+
+        if Path(args.preview).suffix.lower() not in WRITER_EXTENSIONS:
+            raise ApiError(f"--preview {args.preview!r}: expected a .mp4 or .gif file, or a folder name (PNG frames)")
     overrides = {}
     for item in args.map or []:
         if "=" not in item:
@@ -97,14 +113,23 @@ def _retarget(args) -> int:
     joint_map = auto_map(source, target, overrides, source_clip=clip)
     if args.print_map:
         print(joint_map.describe())
-        if not out:
+        if not out and not args.preview:
             return 0
-    from .retarget import format_quality, quality, retarget, with_clip
+    from .retarget import retarget, with_clip
+    from .retarget_quality import format_quality, problems, quality
 
-    result = retarget(source, clip, target, joint_map, name=args.name, fps=args.fps)
+    result = retarget(source, clip, target, joint_map, name=args.name, fps=args.fps, plant_feet=not args.no_plant,
+                      check=False)
     print(f"retargeted {source.name}:{clip} onto {target.name}: clip {result.name!r}, {result.frame_count} frames, "
           f"{result.duration:.3g} s")
-    print(format_quality(quality(source, clip, target, result, joint_map)))
+    q = quality(source, clip, target, result, joint_map)
+    print(format_quality(q))
+    found = problems(q)
+    if found:
+        text = f"{source.name}:{clip} onto {target.name} looks implausible: " + "; ".join(found)
+        if args.strict:
+            raise ApiError(text + " (--strict: nothing written)")
+        print(f"oslecs retarget: warning: {text}", file=sys.stderr)
     if out:
         from .export import save_bvh, save_gltf_animation
 
@@ -113,6 +138,12 @@ def _retarget(args) -> int:
         else:
             save_gltf_animation(target, result, out)
         print(f"wrote {out}")
+    if args.preview:
+        from .retarget_preview import preview
+
+        summary = preview(source, clip, target, result, args.preview)
+        print(f"wrote {summary['output']}: {summary['frames']} frames, the source's skeleton (left) beside "
+              f"{target.name} (right)")
     return 0
 
 
@@ -182,8 +213,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_bench)
     p = sub.add_parser("retarget", help="retarget a clip from one skeleton onto another",
                        description="Retarget a clip of SOURCE onto the skeleton of TARGET (a model file, or "
-                                   "'humanoid' for the procedural one) with an automatic joint map; prints the "
-                                   "quality measures, optionally the map, and saves the result.",
+                                   "'humanoid' for the procedural one) with an automatic joint map, planted feet "
+                                   "held by IK; prints the quality measures (and a warning naming the joints when "
+                                   "the result looks implausible), optionally the map with its confidences, and "
+                                   "saves the result or a side-by-side preview video.",
                        epilog=EXAMPLES["retarget"], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("source", help="model with the clip (.bvh, .glb/.gltf, .md5mesh)")
     p.add_argument("target", help="model to animate, or 'humanoid'")
@@ -196,6 +229,12 @@ def build_parser() -> argparse.ArgumentParser:
                                                  "(a copy of a .glb target with the clip appended)")
     p.add_argument("--name", help="name of the retargeted clip (default CLIP@TARGET)")
     p.add_argument("--fps", type=float, help="sample rate (default: the source's key times)")
+    p.add_argument("--preview", metavar="VIDEO", help="render the source's skeleton beside the retargeted "
+                                                      "character: .mp4, .gif or a folder for PNG frames")
+    p.add_argument("--strict", action="store_true",
+                   help="an implausible result (buried, folded, feet off the ground, limbs astray) is an error "
+                        "(exit 2, nothing written) instead of a warning")
+    p.add_argument("--no-plant", action="store_true", help="do not lock planted feet (no foot IK)")
     p.set_defaults(func=_retarget)
     return parser
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import re
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,6 +43,7 @@ class Scene:
     models: dict = field(default_factory=dict)  # name -> oslecs.Model
     model_paths: dict = field(default_factory=dict)  # name -> resolved path or "procedural:..."
     effect_kinds: dict = field(default_factory=dict)  # user effect kinds from [scene] effects, by name
+    warnings: list = field(default_factory=list)  # Problems that do not stop the run (implausible retargets)
 
     @property
     def crowd(self) -> list:
@@ -156,7 +158,7 @@ def read_scene(path, *, assets=None, load_models: bool = True) -> Scene:
     scene = Scene(path=path, data=data)
     if not problems:
         _cross_check(scene, problems, assets, load_models)
-    for p in problems:
+    for p in problems + scene.warnings:
         if p.line is None:
             p.line = locate(source, p.path)
     if problems:
@@ -290,7 +292,7 @@ def _load_effect_plugin(scene, plugin, where, problems):
 def _retargeted(model, spec, where, scene, roots, problems):
     """``model`` with the clips of ``spec["source"]`` retargeted onto it (problems reported, not raised)."""
     from .jointmap import auto_map
-    from .retarget import retarget, with_clip
+    from .retarget import RetargetWarning, retarget, with_clip
 
     found, tried = resolve_asset(spec["source"], scene.path.parent, roots)
     if found is None:
@@ -323,7 +325,16 @@ def _retargeted(model, spec, where, scene, roots, problems):
         for clip in clips:
             joint_map = auto_map(source, model, overrides=spec["map"], source_clip=clip)
             name = spec["name"] if spec["name"] and len(clips) == 1 else clip
-            model = with_clip(model, retarget(source, clip, model, joint_map, name=name, spread=spec["spread"]))
+            with warnings.catch_warnings(record=True) as seen:
+                warnings.simplefilter("always", RetargetWarning)
+                model = with_clip(model, retarget(source, clip, model, joint_map, name=name, spread=spec["spread"],
+                                                  plant_feet=spec["plant_feet"]))
+            for w in seen:
+                if issubclass(w.category, RetargetWarning):
+                    (problems if spec["strict"] else scene.warnings).append(
+                        Problem(where, str(w.message) + (" (strict = true)" if spec["strict"] else "")))
+                else:
+                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     except OslecsError as e:
         problems.append(Problem(where, f"cannot retarget {found.name} onto the model: {e}"))
     return model

@@ -301,8 +301,12 @@ RETARGET = Table({
                   doc='overrides of the automatic joint map; "" leaves a joint unmapped',
                   example='{"leg_joint_L_1" = "CC_Base_L_Thigh"}'),
     "spread": boolean(False, doc="spread rotations along unmapped target chains"),
+    "plant_feet": boolean(True, doc="lock the feet while the source's are planted (two-bone IK)"),
+    "strict": boolean(False, doc="an implausible result (buried, folded, feet off the ground, limbs astray) is an "
+                                 "error instead of a warning"),
 }, doc="Skeleton fitting: clips of another skeleton retargeted onto this model (oslecs.retarget), so they "
-       "can be used by name like its own.", array=True)
+       "can be used by name like its own. A result that looks implausible is reported as a warning naming the "
+       "joints (`strict`: an error).", array=True)
 
 
 MODEL = Table({

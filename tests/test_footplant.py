@@ -5,8 +5,17 @@ floor's tilt, and the locks' targets and ramps."""
 import numpy as np
 import pytest
 
-from oslecs.footplant import (BLEND_S, MAX_DRIFT, MAX_FLOOR_TILT_DEG, contact_runs, contact_weights, floor_heights,
-                              foot_contacts, ground_velocity, lock_targets)
+from oslecs.footplant import (
+    BLEND_S,
+    MAX_DRIFT,
+    MAX_FLOOR_TILT_DEG,
+    contact_runs,
+    contact_weights,
+    floor_heights,
+    foot_contacts,
+    ground_velocity,
+    lock_targets,
+)
 
 FPS = 30.0
 LEG = 0.9

@@ -1,14 +1,16 @@
 """oslecs.ik through the effects framework: two_bone_ik and aim_chain on crowds, each checked
-against a plain numpy solve of the same geometry (law of cosines, Rodrigues rotations), on
+against a plain numpy solve of the same geometry (law of cosines in the bend plane), on
 the built-in humanoid and on shared rigs; default joints from the humanoid profile."""
+
+import itertools
 
 import numpy as np
 import pytest
 
 import oslecs
+from oslecs import ApiError, World
 from oslecs.model import Model, Skeleton
 from oslecs.profile import model_profile
-from oslecs import ApiError, World
 from oslecs.transforms import compose_trs
 from tests.shared import asset
 from tests.synth import random_mesh, random_quats
@@ -192,7 +194,7 @@ def test_aim_chain_points_the_head_at_the_target_sharing_the_turn(name, humanoid
         d = after[:, j, :3, :3] @ np.swapaxes(before[:, j, :3, :3], -1, -2)
         turns.append(np.degrees(np.arccos(np.clip((np.trace(d, axis1=1, axis2=2) - 1) / 2, -1, 1))))
     assert np.all(turns[0] > 0.5) and np.all(turns[0] < turns[-1])
-    for p, q in zip(idx, idx[1:]):
+    for p, q in itertools.pairwise(idx):
         assert np.allclose(np.linalg.norm(after[:, q, :3, 3] - after[:, p, :3, 3], axis=1),
                            np.linalg.norm(before[:, q, :3, 3] - before[:, p, :3, 3], axis=1), atol=1e-4)
     # a limit caps the turn; weight 0 changes nothing

@@ -196,6 +196,7 @@ def test_every_shipped_scene_validates(path, capsys):
     if needs_assets and not ASSETS.is_dir():
         pytest.skip(f"{path.name} uses the shared assets, not found under {ASSETS}")
     assert main(["validate", str(path), "--assets", str(ASSETS)]) == 0, capsys.readouterr().err
+    assert "warning" not in capsys.readouterr().err  # a shipped scene's retargets look plausible
 
 
 def test_progress_bar_and_summary_when_not_quiet(tmp_path, capsys):
