@@ -35,7 +35,7 @@ def _runs(mask):
     """``[(start, stop)]`` of the runs of True in ``mask`` (stop exclusive)."""
     m = np.concatenate([[False], np.asarray(mask, bool), [False]])
     d = np.diff(m.astype(np.int8))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
 
 
 def contact_runs(contact) -> list:

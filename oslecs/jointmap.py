@@ -179,7 +179,7 @@ def consistent_profiles(sp: Profile, tp: Profile, source_of) -> tuple:
         sj = int(src[tj])
         if sj >= 0 and role not in sroles and sj not in sroles.values():
             sroles[role] = sj
-    for roles, other in ((troles, tp), (sroles, sp)):
+    for roles in (troles, sroles):
         seen = {}
         for role in list(roles):
             j = roles[role]

@@ -17,10 +17,12 @@ Method (world space; every vector and rotation below is in the target's axes):
    squares over several children with ``children="fit"``, or their average with
    ``"average"``). Feet keep their own shape: the foot bone (to the toe, else to the foot's end)
    is aligned to the source's after re-pitching it by the difference between the two figures'
-   flat feet (each one's lower foot at rest; the source's feet while planted when its rest pose
-   is no figure), so a source foot standing flat gives
-   a target foot standing flat, whatever the feet look like (and a foot posed pointed in a
-   running rest pose stands flat too). Joints without mapped descendants (hands, head, toes)
+   flat feet (each one's lower foot at rest), so a source foot standing flat gives a target
+   foot standing flat, whatever the feet look like (and a foot posed pointed in a running rest
+   pose stands flat too). When the source's reference pose is a clip frame (its foot may be on
+   its toe or rolled there), the foot's compensation instead stands it as at rest, sole pitch
+   and roll, in the frames where the source's stands flat (planted, ankle and toe low), turned
+   to the source foot's heading. Joints without mapped descendants (hands, head, toes)
    align their own bones (to their farthest-reaching child) where both skeletons have one, else
    keep the compensation of the joint above. Every mapped bone thus points where the
    source's does, whatever the rest poses (T, A or a running pose), bone axes or up axes.
@@ -32,30 +34,29 @@ Method (world space; every vector and rotation below is in the target's axes):
    the lower leg's frame, and their own mapped rotation (a translation track on the foot).
 6. **Root motion.** Only the hips get a translation track, set so that the target's leg base
    (the middle of its hip joints) follows the source's. Heights are scaled by the ratio of leg
-   lengths (thigh plus shin, pose-independent); the horizontal part (about the origin) by the
-   stride of the target's own legs: the scale that keeps its feet still where the source's are
-   planted, fitted over the contacts (legs of other proportions sweep a foot by another distance
-   for the same angles), the leg ratio for motion in place. Heights: the source's floor is the plane through its planted ankles
-   (levelled: mocap floors tilt a little, :func:`oslecs.footplant.floor_heights`), and heights
-   above it are scaled onto the target's ground (its lowest foot joint at rest) so that planted
-   ankles stand where the target's stand at rest; a clip with no planted frame is lifted or
-   lowered so that its lowest foot point touches the ground.
-   ``ground=False`` only scales.
-7. **Planted feet** (``plant_feet=True``): contacts of the source's feet (ankle low and slow,
-   :mod:`oslecs.footplant`) are locked on the target with the ``two_bone_ik`` post-effect
-   (:mod:`oslecs.ik`; bend plane from the knee, no hyper-extension, soft near full reach),
-   blended in and out over 0.1 s, at the target's rest ankle height on a flat ground (a source
-   floor that drifts or steps is flattened). A clip made in place (hips that do not travel,
-   planted feet that slide back as on a treadmill) is read relative to its moving ground
-   (:func:`oslecs.footplant.ground_velocity`). First the hips move so that each planted foot is
-   as far from its hip as the leg, posed as the source's, reaches (the target's own legs decide
-   where its hips are while it stands, and its knees bend as the source's), then lower where a
-   leg still could not reach its locked foot; both smoothly. A foot that is not planted but
-   whose ankle would go more than :data:`SWING_SLACK` below a standing ankle's height is raised
-   to it, by swinging the leg about the hip (the knee keeps its bend) where that can. The result
-   is baked. Then any foot whose toe or
-   heel would go below the ground turns about its ankle until it does not (a rigid foot copying
-   a foot that bends at the toes).
+   lengths (thigh plus shin, pose-independent), above the source's floor (the plane through its
+   planted ankles, levelled: mocap floors tilt a little, :func:`oslecs.footplant.floor_heights`)
+   onto the target's ground (its lowest foot joint at rest), so that planted ankles stand where
+   the target's stand at rest; a clip with no planted frame is lifted or lowered so that its
+   lowest foot point touches the ground (``ground=False`` only scales). The horizontal part is
+   scaled by the stride of the target's own legs (fitted over the contacts; the leg ratio for
+   motion in place), and replaced while feet are planted (7).
+7. **Planted feet** (``plant_feet=True``, :mod:`oslecs.retarget_feet`): contacts of the
+   source's feet (the ankle or the toe low, the ankle slow: :mod:`oslecs.footplant`; a clip made
+   in place is read relative to its moving ground). The hips move horizontally, from frame to
+   frame, by the opposite of a planted foot's move relative to them (the mean over both feet in
+   double support; between contacts as the scaled source's, blended over the contacts' ramps):
+   the target walks on its own legs and its planted feet stay where they are. Each planted foot
+   is then locked with the ``two_bone_ik`` post-effect (:mod:`oslecs.ik`; bend plane from the
+   knee, no hyper-extension, soft near full reach), blended in and out over 0.1 s, at the
+   target's rest ankle height plus the source's heel lift on a flat ground; before that the hips
+   move so that each planted foot is as far from its hip as the leg, posed as the source's,
+   reaches, then lower where a leg still could not reach its locked foot; both smoothly. A foot
+   that is not planted but whose ankle would go more than ``SWING_SLACK`` below a standing
+   ankle's height is raised to it, by swinging the leg about the hip (the knee keeps its bend)
+   where that can. The result is baked. Then any foot whose toe or heel would go below the
+   ground turns about its own lateral axis, the way that lifts it, by up to
+   ``MAX_FOOT_TURN_DEG`` (a rigid foot copying a foot that bends at the toes).
 8. **Checks** (``check=True``): :func:`oslecs.retarget_quality.quality` measures what a viewer
    sees; implausible results (a buried or folded body, a figure facing away, feet under the
    ground or sliding, knees that do not follow) raise a :class:`RetargetWarning` naming the
@@ -75,32 +76,16 @@ import numpy as np
 
 from .errors import ApiError
 from .jointmap import JointMap, auto_map
-from .model import ROTATION, TRANSLATION, Clip, Model, SkinnedMesh
+from .model import ROTATION, TRANSLATION, Clip, Model
 from .profile import SIDES, body_frame
+from .retarget_feet import FeetMixin
+from .retarget_math import (_continuous, _directions, _fit, _fk, _hips_local, _posable, _rotations, _spread, bone_end,
+                            leg_length)
 from .transforms import matrix_to_quat, quat_to_matrix
-
-
-#: A swinging foot's ankle may dip this far (leg lengths) below a standing ankle's height before
-#: it is raised (raising it bends the knee away from the source's).
-SWING_SLACK = 0.03
-
-
-#: The most a foot turns about its ankle to keep its toe or heel above the ground (degrees): a
-#: long foot pointed as steeply as a source's on tiptoe needs much of this; one that needs more
-#: turns this far (its ankle is too low to be saved by turning it).
-MAX_FOOT_TURN_DEG = 60.0
 
 
 class RetargetWarning(UserWarning):
     """A retargeted clip looks implausible (see :func:`oslecs.retarget_quality.problems`)."""
-
-
-def _posable(model: Model) -> Model:
-    """``model`` with a one-vertex mesh: posing it skips skinning (joint matrices are the same)."""
-    mesh = SkinnedMesh(positions=np.zeros((1, 3)), normals=np.array([[0.0, 1.0, 0.0]]),
-                       influence_joints=np.zeros((1, 1)), influence_weights=np.ones((1, 1)),
-                       palette_joints=np.zeros(1), palette_inverse_bind=np.eye(4)[None])
-    return dataclasses.replace(model, mesh=mesh, metadata={})
 
 
 def sample_world(model: Model, clip: str, times) -> np.ndarray:
@@ -112,57 +97,6 @@ def sample_world(model: Model, clip: str, times) -> np.ndarray:
     posable = _posable(model)
     world.spawn(posable, len(times), clip=clip, time=times, speed=0.0, mode="once")
     return world.joint_world_matrices(posable).astype(np.float64)
-
-
-def _rotations(m: np.ndarray) -> np.ndarray:
-    """Nearest rotation matrices ``(..., 3, 3)`` of the linear parts of ``m`` ``(..., 4, 4)``."""
-    u, _, vt = np.linalg.svd(m[..., :3, :3])
-    r = u @ vt
-    bad = np.linalg.det(r) < 0
-    if np.any(bad):
-        u[bad, :, 2] *= -1
-        r = u @ vt
-    return r
-
-
-def _between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Rotation matrix turning direction ``a`` onto ``b`` about ``a x b`` (3, 3)."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    v = np.cross(a, b)
-    c = float(a @ b)
-    s = np.linalg.norm(v)
-    if s < 1e-9:
-        if c > 0:
-            return np.eye(3)
-        axis = np.cross(a, [1.0, 0, 0]) if abs(a[0]) < 0.9 else np.cross(a, [0, 1.0, 0])
-        axis /= np.linalg.norm(axis)
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + k + k @ k * ((1 - c) / (s * s))
-
-
-def _axis_rotation(axis, angle) -> np.ndarray:
-    """``(3, 3)`` rotation by ``angle`` radians about the unit ``axis``."""
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
-
-
-def _fit(vt: list, vs: list, how: str) -> np.ndarray:
-    """Rotation turning the target directions ``vt`` onto the source directions ``vs``."""
-    ut = [v / np.linalg.norm(v) for v in vt]
-    us = [v / np.linalg.norm(v) for v in vs]
-    if len(ut) == 1 or how == "average":
-        a, b = np.sum(ut, axis=0), np.sum(us, axis=0)
-        if np.linalg.norm(a) < 1e-6 or np.linalg.norm(b) < 1e-6:
-            return np.eye(3)
-        return _between(a, b)
-    h = sum(np.outer(b, a) for a, b in zip(ut, us))  # sum of us ut^T
-    u, sv, vh = np.linalg.svd(h)
-    if sv[1] < 1e-6:  # collinear directions: the single-direction rule
-        return _between(np.sum(ut, axis=0), np.sum(us, axis=0))
-    d = np.sign(np.linalg.det(u @ vh))
-    return u @ np.diag([1.0, 1.0, d]) @ vh
 
 
 def _key_times(clip: Clip, fps) -> np.ndarray:
@@ -177,12 +111,6 @@ def _key_times(clip: Clip, fps) -> np.ndarray:
     times = np.unique(np.asarray(clip.times, dtype=np.float64))
     times = times[(times >= 0) & (times <= clip.duration + 1e-9)]
     return times if len(times) else np.zeros(1)
-
-
-def _continuous(q: np.ndarray) -> np.ndarray:
-    dots = np.einsum("fi,fi->f", q[1:], q[:-1])
-    sign = np.concatenate([[1.0], np.cumprod(np.where(dots < 0, -1.0, 1.0))])
-    return q * sign[:, None]
 
 
 def _prepare_map(source: Model, clip_name: str, target: Model, joint_map) -> JointMap:
@@ -223,33 +151,6 @@ def axes_rotation(jm: JointMap, source_positions, target_positions) -> np.ndarra
     mt = np.stack([ft[2], ft[0], ft[1]], axis=1)  # columns left, up, forward
     ms = np.stack([fs[2], fs[0], fs[1]], axis=1)
     return mt @ ms.T
-
-
-def leg_length(positions, roles) -> float | None:
-    """Mean over sides of thigh + shin length (upper leg to lower leg to foot), or None."""
-    lengths = []
-    for side in SIDES:
-        names = [f"{side}_{r}" for r in ("upper_leg", "lower_leg", "foot")]
-        if all(n in roles for n in names):
-            p = [positions[roles[n]] for n in names]
-            lengths.append(np.linalg.norm(p[1] - p[0]) + np.linalg.norm(p[2] - p[1]))
-    return float(np.mean(lengths)) if lengths else None
-
-
-def bone_end(skeleton, positions, joint, skip=None):
-    """Where ``joint``'s bone ends: its farthest-reaching child's position, or None for a leaf.
-    ``skip (J,) bool`` marks joints that are not bones (mesh nodes: their origin is anywhere)."""
-    best, far = None, 0.0
-    for c in skeleton.children(joint):
-        if skip is not None and skip[c]:
-            continue
-        sub = np.concatenate([[c], skeleton.descendants(int(c))]).astype(int)
-        if skip is not None:
-            sub = sub[~skip[sub]]
-        d = float(np.linalg.norm(positions[sub] - positions[joint], axis=1).max())
-        if d > far:
-            best, far = positions[c], d
-    return best
 
 
 def retarget(source: Model, clip_name: str, target: Model, joint_map=None, *, name: str | None = None,
@@ -316,7 +217,7 @@ def retarget(source: Model, clip_name: str, target: Model, joint_map=None, *, na
     return result
 
 
-class _Job:
+class _Job(FeetMixin):
     """The arrays of one retarget: source samples, target rotations and translations per frame."""
 
     def __init__(self, source, clip_name, target, jm, times, children):
@@ -429,126 +330,6 @@ class _Job:
         q = np.eye(3) + sn * kx + (1 - c) * kx @ kx
         return q @ d
 
-    def foot_vector(self, side, target: bool):
-        """Foot bone (ankle to toe, else to the foot's end) in the target's rest pose or the
-        source's reference pose (in target axes), or None."""
-        prof, sk, pos, skip = ((self.tp, self.tsk, self.pt0, self.t_mesh) if target else
-                               (self.sp, self.ssk, self.ps_ref, self.s_mesh))
-        f = prof.roles.get(f"{side}_foot")
-        if f is None:
-            return None
-        toe = prof.roles.get(f"{side}_toe")
-        end = pos[toe] if toe is not None else bone_end(sk, pos, f, skip)
-        if end is None:
-            return None
-        v = end - pos[f]
-        return v if target else self.a @ v
-
-    def foot_compensation(self) -> dict:
-        """Compensation of each mapped foot that keeps the target's own foot shape: when the
-        source's foot stands flat, the target's stands as flat as at rest. Flat is the pitch of
-        each figure's lower foot at rest (the source's feet while planted if its rest pose is no
-        figure); the bone is aligned to the source's after re-pitching it by the difference."""
-        out = {}
-        up = self.up
-
-        def pitch(v):
-            return float(np.arcsin(np.clip(v @ up / max(np.linalg.norm(v), 1e-12), -1.0, 1.0)))
-
-        def flat_pitch(target):
-            """The target's lower foot at rest; the source's lower foot at rest too, or, when
-            its reference pose is a clip's frame (a rest pose that is no figure), its feet while
-            planted (the median over its contacts)."""
-            prof, pos = (self.tp, self.pt0) if target else (self.sp, self.ps_ref @ self.a.T)
-            if not target and self.sp.reference_clip and self.contacts():
-                pitches = []
-                for side, c in self.heel_down().items():
-                    f, toe = prof.roles[f"{side}_foot"], prof.roles.get(f"{side}_toe")
-                    kids = [int(k) for k in self.ssk.children(f) if not self.s_mesh[k]]
-                    end = toe if toe is not None else (kids[0] if kids else None)
-                    if end is not None:
-                        v = (self.ws[c, end, :3, 3] - self.ws[c, f, :3, 3]) @ self.a.T
-                        pitches.append(np.arcsin(np.clip(v @ up / np.maximum(np.linalg.norm(v, axis=1), 1e-12),
-                                                         -1.0, 1.0)))
-                if pitches:
-                    return float(np.median(np.concatenate(pitches)))
-            best = None
-            for side in SIDES:
-                v, f = self.foot_vector(side, target), prof.roles.get(f"{side}_foot")
-                if v is not None and (best is None or pos[f] @ up < best[0]):
-                    best = (pos[f] @ up, pitch(v))
-            return None if best is None else best[1]
-
-        pt, ps = flat_pitch(True), flat_pitch(False)
-        if pt is None or ps is None:
-            return out
-        # First turn about up to the source foot's heading, then pitch about the ankle's hinge:
-        # a minimal rotation between two steep feet of different headings would roll the sole.
-        def heading(v):
-            flat = v - up * (v @ up)
-            n = np.linalg.norm(flat)
-            return flat / n if n > 0.3 * np.linalg.norm(v) else None  # a steep foot's heading is noise
-
-        fwd = self.tp.forward - up * (self.tp.forward @ up)
-        fwd = fwd / max(np.linalg.norm(fwd), 1e-12)
-        for side in SIDES:
-            ft = self.tp.roles.get(f"{side}_foot")
-            vt, vs = self.foot_vector(side, True), self.foot_vector(side, False)
-            if ft is None or self.src[ft] < 0 or vt is None or vs is None:
-                continue
-            if self.sp.reference_clip:
-                flat = self.flat_foot_compensation(side, fwd if heading(vt) is None else heading(vt))
-                if flat is not None:
-                    out[ft] = flat
-                    continue
-            ht, hs = heading(vt), heading(vs)
-            ht = fwd if ht is None else ht
-            hs = ht if hs is None else hs
-            yaw = _axis_rotation(up, float(np.arctan2(np.cross(ht, hs) @ up, ht @ hs)))
-            lateral = np.cross(up, hs)
-            lateral = lateral / max(np.linalg.norm(lateral), 1e-12)
-            want = pitch(vs) + (pt - ps)
-            out[ft] = _axis_rotation(lateral, pitch(vt) - want) @ yaw
-        return out
-
-    def flat_foot_compensation(self, side, rest_heading):
-        """The compensation of a foot that makes the target's stand as at rest (its sole's own
-        pitch and roll) in the frames where the source's stands flat, turned to the source
-        foot's heading there: the mean over the planted frames with the ankle and toe low. For
-        a source whose rest pose is no figure: its reference frame may show the foot on its toe
-        or rolled, which a bone direction alone cannot undo. None without such frames."""
-        from .footplant import low_frames
-
-        f_s = self.sp.roles[f"{side}_foot"]
-        flat = self.heel_down().get(side)
-        if flat is None or rest_heading is None:
-            return None
-        toe = self.sp.roles.get(f"{side}_toe")
-        kids = [int(k) for k in self.ssk.children(f_s) if not self.s_mesh[k]]
-        end = toe if toe is not None else (kids[0] if kids else None)
-        if end is None:
-            return None
-        ls = leg_length(self.ps_ref, self.sp.roles) or 1.0
-        toe_pos = self.ws[:, end, :3, 3] @ self.a.T
-        frames = np.flatnonzero(flat & low_frames(toe_pos, self.up, ls))
-        if len(frames) < 3:
-            return None
-        up, a = self.up, self.a
-        rs = _rotations(self.ws[frames, f_s])
-        v = toe_pos[frames] - self.ws[frames, f_s, :3, 3] @ a.T
-        v -= np.outer(v @ up, up)
-        n = np.linalg.norm(v, axis=1)
-        keep = n > 1e-9 * ls
-        if keep.sum() < 3:
-            return None
-        total = np.zeros((3, 3))
-        for r, h in zip(rs[keep], v[keep] / n[keep, None]):
-            d = a @ r @ self.rs_ref[f_s].T @ a.T
-            yaw = _axis_rotation(up, float(np.arctan2(np.cross(rest_heading, h) @ up, rest_heading @ h)))
-            total += d.T @ yaw
-        u, _, vt = np.linalg.svd(total)
-        return u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
-
     # -- translations --------------------------------------------------------------------------
     def fk(self):
         """``(lin (F, J, 3, 3), pos (F, J, 3))`` of the target with the current tracks."""
@@ -568,57 +349,6 @@ class _Job:
                 self.trans[f] = want
             else:
                 self.trans[f] = np.einsum("fab,fb->fa", np.linalg.inv(lin[:, p]), want - pos[:, p])
-
-    def sole_joints(self) -> list:
-        """Target joints whose lowest point is the foot's: foot and toe joints and the bones and
-        end markers below them (not mesh nodes)."""
-        return sole_joints(self.tsk, self.tp, self.t_mesh) or list(range(self.tsk.num_joints))
-
-    def contacts(self) -> dict:
-        """``{side: (F,) bool}``: frames where the source's foot on that side is planted."""
-        if not hasattr(self, "_contacts"):
-            from .footplant import foot_contacts, ground_velocity, low_frames
-
-            self._contacts, self._heel_down = {}, {}
-            ls = leg_length(self.ps_ref, self.sp.roles)
-            feet = {side: self.ws[:, self.sp.roles[f"{side}_foot"], :3, 3] @ self.a.T for side in SIDES
-                    if f"{side}_foot" in self.sp.roles}
-            if not ls or len(self.times) < 3:
-                feet = {}
-            self.source_ground = ground_velocity(list(feet.values()), self.up, ls or 1.0, self.times)
-            for side, p in feet.items():
-                toe = self.sp.roles.get(f"{side}_toe")
-                toe = None if toe is None else self.ws[:, toe, :3, 3] @ self.a.T
-                c = foot_contacts(p, self.up, ls, self.times, toe=toe, ground=self.source_ground)
-                if c.any():
-                    self._contacts[side] = c
-                    flat = c & low_frames(p, self.up, ls)
-                    self._heel_down[side] = flat if flat.any() else c
-        return self._contacts
-
-    def heel_down(self) -> dict:
-        """``{side: (F,) bool}``: the contacts' frames where the ankle, not only the toe, is low
-        (a foot standing flat: what the floor and the flat foot are measured from)."""
-        self.contacts()
-        return self._heel_down
-
-    def target_ground(self, pos) -> np.ndarray | None:
-        """Velocity of the ground under the target (None when the source's is still): that of
-        its planted feet, posed as the source's, in a clip made in place."""
-        if not np.any(getattr(self, "source_ground", 0.0)):
-            return None
-        up = self.up
-        vs = []
-        for side, c in self.contacts().items():
-            p = pos[:, self.tp.roles[f"{side}_foot"]]
-            v = np.gradient(p - np.outer(p @ up, up), self.times, axis=0)
-            vs.append(v[c])
-        return np.median(np.concatenate(vs), axis=0) if vs else None
-
-    def rest_ankle(self) -> float:
-        """Height of the target's lower ankle above its ground at rest (a standing foot's)."""
-        feet = [self.tp.roles[f"{s}_foot"] for s in SIDES if f"{s}_foot" in self.tp.roles]
-        return min(float(self.pt0[f] @ self.up) for f in feet) - self.ground if feet else 0.0
 
     def root_motion(self, ground):
         """The hips' track: the source's leg base (the middle of its hip joints), scaled by leg
@@ -711,250 +441,6 @@ class _Job:
             return s
         return float(np.clip(num / den, 0.5 * s, 2.0 * s))
 
-    # -- planted feet --------------------------------------------------------------------------
-    def plant_feet(self):
-        """Lock the target's feet while the source's are planted (module doc, 7)."""
-        from .footplant import lock_targets
-        from .world import World
-
-        tp, src = self.tp, self.src
-        contacts = self.contacts()
-        legs = []
-        for side, contact in contacts.items():
-            roles = [tp.roles.get(f"{side}_{r}") for r in ("upper_leg", "lower_leg", "foot")]
-            if None not in roles and all(src[j] >= 0 for j in roles):
-                legs.append((side, roles, contact))
-        if not legs or tp.roles.get("hips") not in self.trans or not hasattr(self, "floor"):
-            return
-        up = self.up
-        heights = []
-        for side, _, _ in legs:
-            sa = self.ws[:, self.sp.roles[f"{side}_foot"], :3, 3] @ self.a.T
-            lift = np.maximum(sa @ up - self.floor(sa), 0.0) * self.scale  # the heel rises as the source's
-            heights.append(self.ground + self.rest_ankle() + lift)
-
-        if not np.any(self.source_ground):
-            self.foot_driven_root([(roles, contact) for _, roles, contact in legs])
-
-        def make_locks():
-            _, p = self.fk()
-            ground = self.target_ground(p)
-            return p, [lock_targets(p[:, roles[2]], contact, up, self.times, h, ground=ground)
-                       for (_, roles, contact), h in zip(legs, heights)]
-
-        pos, locks = make_locks()
-        if self.fit_stance(pos, [roles for _, roles, _ in legs], locks):
-            pos, locks = make_locks()
-        self.lower_hips(pos, [roles for _, roles, _ in legs], locks)
-        model = _posable(self.target)
-        clip = self.clip("_unplanted", False, float(self.times[-1]))
-        model = dataclasses.replace(model, clips={clip.name: clip})
-        world = World(layers=1)
-        ids = world.spawn(model, len(self.times), clip=clip.name, time=self.times, speed=0.0, mode="once")
-        _, pos = self.fk()
-        floor = self.ground + self.rest_ankle()
-        slack = SWING_SLACK * (leg_length(self.pt0, tp.roles) or 0.0)
-        _, axes = self.headings()
-        for (side, (u, lo, f), contact), (targets, weights) in zip(legs, locks):
-            # A free (swinging) foot whose ankle would go clearly below a standing ankle's height
-            # is raised to it; a planted one goes to its lock; in between, a blend of the two.
-            free = pos[:, f].copy()
-            low = free @ up < floor - slack
-            if low.any():  # swing the whole leg up about the hip (the knee keeps its bend) ...
-                turned, ok = _lift_about(free[low], pos[low, u], axes[low], up, floor)
-                raised = free[low] + np.outer(floor - free[low] @ up, up)  # ... else lift the foot
-                free[low] = np.where(ok[:, None], turned, raised)
-            w = np.clip(weights, 0.0, 1.0)
-            goal = free + w[:, None] * (targets - free)
-            world.add_effect(ids, "two_bone_ik", joints=[u, lo, f], target=goal, weight=np.maximum(w, low),
-                             bend=tp.forward)
-        world.step(0.0)
-        r = _rotations(world.joint_world_matrices(model).astype(np.float64))
-        for _, (u, lo, f), _ in legs:
-            for j in (u, lo, f):
-                p = self.tsk.parents[j]
-                self.local[:, j] = r[:, j] if p < 0 else np.swapaxes(r[:, p], -1, -2) @ r[:, j]
-        self.ik_feet()
-
-    def foot_driven_root(self, legs):
-        """Move the hips horizontally so that, while a foot is planted, it stays where it is:
-        from frame to frame the hips move by the opposite of the planted foot's move relative
-        to them (the mean over both feet in double support); between contacts as the scaled
-        source's hips, blended over the contacts' ramps. The target's own legs, of other
-        proportions than the source's, thus carry it (module doc, 7)."""
-        from .footplant import contact_weights
-
-        hips, up = self.tp.roles["hips"], self.up
-        _, p = self.fk()
-
-        def flat(v):
-            return v - np.outer(v @ up, up)
-
-        step_src = np.diff(flat(p[:, hips]), axis=0)
-        num, wsum = np.zeros_like(step_src), np.zeros(len(step_src))
-        for (_, _, f), contact in legs:
-            w = contact_weights(contact, self.times)
-            w = 0.5 * (w[1:] + w[:-1])
-            num -= w[:, None] * np.diff(flat(p[:, f] - p[:, hips]), axis=0)
-            wsum += w
-        step = np.where(wsum[:, None] >= 1.0, num / np.maximum(wsum, 1.0)[:, None],
-                        num + (1.0 - np.minimum(wsum, 1.0))[:, None] * step_src)
-        moved = p[:, hips].copy()
-        moved[1:] += np.cumsum(step - step_src, axis=0)
-        self.trans[hips] = _hips_local(self.tsk, self.local, self.trans, hips, moved)
-        self.ik_feet()
-
-    def fit_stance(self, pos, legs, locks) -> bool:
-        """Move the hips so that each planted foot is as far from its hip as the leg, posed as
-        the source's, reaches: the IK then only turns the leg, and the knees bend as the
-        source's. The target's own legs thus decide where its hips are while it stands (legs of
-        other proportions reach the ground elsewhere for the same angles). Per frame a least
-        squares fit over the planted legs (regularised: the smallest such move), interpolated
-        between contacts and smoothed over the blend time. Returns whether the hips moved."""
-        from .footplant import BLEND_S
-
-        nf = len(self.times)
-        m, r = np.zeros((nf, 3, 3)), np.zeros((nf, 3))
-        weight = np.zeros(nf)
-        for (u, lo, f), (targets, weights) in zip(legs, locks):
-            w = np.where(weights > 0.5, weights, 0.0)
-            reach = np.linalg.norm(pos[:, f] - pos[:, u], axis=1)  # as the source's angles pose it
-            d = pos[:, u] - targets
-            dist = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
-            n = d / dist[:, None]
-            m += w[:, None, None] * np.einsum("fi,fj->fij", n, n)
-            r += (w * (reach - dist))[:, None] * n
-            weight += w
-        have = weight > 0
-        if not have.any():
-            return False
-        lt = leg_length(self.pt0, self.tp.roles) or 1.0
-        shift = np.zeros((nf, 3))
-        reg = 0.05 * np.eye(3)
-        shift[have] = np.linalg.solve(m[have] + reg, r[have][..., None])[..., 0]
-        shift = np.clip(shift, -0.25 * lt, 0.25 * lt)
-        idx = np.arange(nf)
-        shift = np.stack([np.interp(idx, idx[have], shift[have, k]) for k in range(3)], axis=1)
-        half = max(1, int(round(BLEND_S / max(np.median(np.diff(self.times)), 1e-9))))
-        kernel = np.ones(2 * half + 1) / (2 * half + 1)
-        shift = np.stack([np.convolve(np.pad(shift[:, k], half, mode="edge"), kernel, mode="valid") for k in range(3)],
-                         axis=1)
-        hips = self.tp.roles["hips"]
-        _, wp = self.fk()
-        self.trans[hips] = _hips_local(self.tsk, self.local, self.trans, hips, wp[:, hips] + shift)
-        self.ik_feet()
-        return True
-
-    def lower_hips(self, pos, legs, locks):
-        """Lower the hips where a planted foot would be out of its leg's reach (a figure with
-        shorter legs than the stride asks for), smoothly over :data:`oslecs.footplant.BLEND_S`."""
-        from .footplant import BLEND_S
-
-        up = self.up
-        drop = np.zeros(len(self.times))
-        for (u, lo, f), (targets, weights) in zip(legs, locks):
-            full = np.linalg.norm(self.pt0[lo] - self.pt0[u]) + np.linalg.norm(self.pt0[f] - self.pt0[lo])
-            reach = np.maximum(0.995 * full, np.linalg.norm(pos[:, f] - pos[:, u], axis=1))  # as straight as posed
-            d = targets - pos[:, u]
-            dv = d @ up
-            dh2 = np.maximum(np.einsum("fi,fi->f", d, d) - dv * dv, 0.0)
-            need = np.where(dh2 < reach * reach, -np.sqrt(np.maximum(reach * reach - dh2, 0.0)) - dv, -dv)
-            need = np.where(np.einsum("fi,fi->f", d, d) > reach * reach, need, 0.0)
-            drop = np.maximum(drop, np.clip(need, 0.0, None) * np.clip(weights, 0.0, 1.0))
-        if not drop.any():
-            return
-        # A moving maximum, then a moving mean, over the blend time: no step in the hips' height.
-        half = max(1, int(round(BLEND_S / max(np.median(np.diff(self.times)), 1e-9))))
-        pad = np.pad(drop, half, mode="edge")
-        drop = np.max(np.lib.stride_tricks.sliding_window_view(pad, 2 * half + 1), axis=1)
-        drop = np.convolve(np.pad(drop, half, mode="edge"), np.ones(2 * half + 1) / (2 * half + 1), mode="valid")
-        hips = self.tp.roles["hips"]
-        _, wp = self.fk()
-        self.trans[hips] = _hips_local(self.tsk, self.local, self.trans, hips, wp[:, hips] - drop[:, None] * up)
-        self.ik_feet()
-
-    def headings(self):
-        """``(heading (F, 3), lateral (F, 3))``: the body's level forward in each frame (the
-        hips' forward) and the axis a foot or leg pitches about (up x heading), unit."""
-        up = self.up
-        lin, _ = self.fk()
-        hips = self.tp.roles.get("hips")
-        heading = np.tile(self.tp.forward, (len(self.times), 1)) if hips is None else \
-            np.einsum("fab,b->fa", lin[:, hips] @ self.rt0[hips].T, self.tp.forward)
-        heading = heading - np.outer(heading @ up, up)
-        n = np.linalg.norm(heading, axis=1, keepdims=True)
-        heading = np.where(n > 1e-9, heading / np.maximum(n, 1e-12), self.tp.forward)
-        lateral = np.cross(up, heading)
-        return heading, lateral / np.maximum(np.linalg.norm(lateral, axis=1, keepdims=True), 1e-12)
-
-    def clamp_feet(self):
-        """Turn each foot about its ankle where its toe or heel would go below the ground (a
-        rigid foot pointed like a source foot that bends at the toes): about the foot's own
-        lateral axis, the toe going forwards as it rises and a heel backwards (a foot pointing
-        straight down turns about the body's lateral axis)."""
-        if not hasattr(self, "ground"):
-            return
-        up = self.up
-        lt = leg_length(self.pt0, self.tp.roles) or 1.0
-        changed = False
-        _, body_lateral = self.headings()
-        lateral = np.cross(up, self.tp.forward)
-        lateral /= max(np.linalg.norm(lateral), 1e-12)
-        every = np.arange(len(self.times))
-        for side in SIDES:
-            f = self.tp.roles.get(f"{side}_foot")
-            if f is None or self.src[f] < 0:
-                continue
-            below = [j for j in sole_joints(self.tsk, _Feet(f), self.t_mesh) if j != f]
-            if not below:
-                continue
-            for _ in range(2):  # the toe, then the heel the first turn may have lowered
-                lin, pos = self.fk()
-                # the foot's own lateral axis, level (the body's where the foot is rolled on its side)
-                axes = np.einsum("fab,b->fa", lin[:, f] @ self.rt0[f].T, lateral)
-                axes /= np.maximum(np.linalg.norm(axes, axis=1, keepdims=True), 1e-12)
-                axes -= np.outer(axes @ up, up)
-                n = np.linalg.norm(axes, axis=1, keepdims=True)
-                axes = np.where(n > 0.3, axes / np.maximum(n, 1e-12), body_lateral)
-                h = pos[:, below] @ up
-                lowest = np.asarray(below)[h.argmin(axis=1)]
-                need = self.ground - h[every, h.argmin(axis=1)]
-                frames = np.flatnonzero(need > 0.002 * lt)
-                if not len(frames):
-                    break
-                # A joint in front of the ankle at rest (a toe) rises as the foot's nose turns up: a
-                # negative turn about up x forward; one behind (a heel) as the nose turns down.
-                ahead = (self.pt0[lowest] - self.pt0[f]) @ self.tp.forward >= 0
-                v = pos[every, lowest] - pos[:, f]
-                turn = np.zeros(len(self.times))
-                turn[frames] = _turn_to_height(v[frames], self.ground - pos[frames, f] @ up, axes[frames], up,
-                                               np.where(ahead[frames], -1.0, 1.0))
-                turn = np.clip(turn, -np.radians(MAX_FOOT_TURN_DEG), np.radians(MAX_FOOT_TURN_DEG))
-                turn = self._ease(turn)
-                for fr in np.flatnonzero(turn):
-                    p = self.tsk.parents[f]
-                    world = _axis_rotation(axes[fr], turn[fr]) @ self.world_rotation(f, fr)
-                    self.local[fr, f] = world if p < 0 else self.world_rotation(p, fr).T @ world
-                    changed = True
-        if changed:
-            self.ik_feet()
-
-    def _ease(self, x):
-        """``x (F,)`` eased in and out over the blend time: a moving extreme (of each sign), then a
-        moving mean, so a correction never steps from one frame to the next."""
-        from .footplant import BLEND_S
-
-        half = max(1, int(round(0.5 * BLEND_S / max(float(np.median(np.diff(self.times))), 1e-9))))
-        win = 2 * half + 1
-
-        def slide(v, op):
-            return op(np.lib.stride_tricks.sliding_window_view(np.pad(v, half, mode="edge"), win), axis=1)
-
-        pos, neg = slide(np.maximum(x, 0.0), np.max), slide(np.minimum(x, 0.0), np.min)
-        mean = np.ones(win) / win
-        return (np.convolve(np.pad(pos, half, mode="edge"), mean, mode="valid")
-                + np.convolve(np.pad(neg, half, mode="edge"), mean, mode="valid"))
-
     def world_rotation(self, j, frame):
         """``(3, 3)`` world rotation of target joint ``j`` at ``frame`` from the local rotations."""
         r = np.eye(3)
@@ -975,148 +461,6 @@ class _Job:
         if not tracks:
             raise ApiError("retarget: nothing to animate")
         return Clip.from_tracks(label, self.tsk.num_joints, tracks, duration=duration, frame_count=len(self.times))
-
-
-def _turn_to_height(v, height, axis, up, way=None):
-    """Per row, the angle (radians; 0 where impossible) turning the offset ``v (N, 3)`` about
-    ``axis`` (one, or one per row) until its component along ``up`` is ``height (N,)``: the first
-    such angle turning the way ``way (N,)`` says (+1 or -1: a foot turns the way its toe rises,
-    whatever its pose, so the turn never swaps sides from one frame to the next), by default the
-    way the height first moves towards its goal."""
-    axis = np.broadcast_to(axis, v.shape)
-    w = v - np.einsum("ij,ij->i", v, axis)[:, None] * axis
-    c, sn = w @ up, np.cross(axis, w) @ up  # its height turned by t: c cos t + sn sin t
-    want = height / np.maximum(np.hypot(c, sn), 1e-12)
-    ok = np.abs(want) <= 1.0
-    phi = np.arctan2(sn, c)
-    d = np.arccos(np.clip(want, -1.0, 1.0))
-    if way is None:
-        way = np.where((height > c) == (sn >= 0), 1.0, -1.0)
-    two_pi = 2 * np.pi
-    first = np.minimum((way * (phi + d)) % two_pi, (way * (phi - d)) % two_pi)
-    return np.where(ok, way * first, 0.0)
-
-
-def _lift_about(points, pivots, axis, up, floor):
-    """``(turned (N, 3), ok (N,))``: ``points`` turned about ``axis`` through ``pivots`` up to the
-    height ``floor``, where that is possible."""
-    v = points - pivots
-    axes = np.broadcast_to(axis, v.shape)
-    turn = _turn_to_height(v, floor - pivots @ up, axes, up)
-    out = np.array([pivots[i] + _axis_rotation(axes[i], t) @ v[i] for i, t in enumerate(turn)]).reshape(v.shape)
-    return out, turn != 0.0
-
-
-class _Feet:
-    """A stand-in profile with one foot, for :func:`sole_joints`."""
-
-    def __init__(self, foot):
-        self._foot = foot
-
-    def feet(self):
-        return [self._foot]
-
-
-def sole_joints(skeleton, profile, skip=None) -> list:
-    """Foot and toe joints of ``profile`` and every joint below them, but ``skip`` (mesh nodes)."""
-    out = set()
-    for j in profile.feet():
-        out.add(j)
-        out.update(int(d) for d in skeleton.descendants(j))
-    return sorted(j for j in out if skip is None or not skip[j])
-
-
-def _directions(tsk, src, j, pt0, ps, a, eps_t, eps_s, virtual=()):
-    """Target and source bone directions from joint ``j`` to its nearest mapped descendants (and
-    to the ``virtual`` children: joints that end its bone without hanging from it)."""
-    vt, vs = [], []
-    k = src[j]
-    frontier = [int(c) for c in tsk.children(j)] + [int(c) for c in virtual]
-    while frontier:
-        d = frontier.pop()
-        if src[d] < 0:
-            frontier.extend(int(c) for c in tsk.children(d))
-            continue
-        t_vec = pt0[d] - pt0[j]
-        s_vec = a @ (ps[src[d]] - ps[k])
-        if np.linalg.norm(t_vec) < eps_t or np.linalg.norm(s_vec) < eps_s:
-            frontier.extend(int(c) for c in tsk.children(d))  # zero-length bone: look further down
-            continue
-        vt.append(t_vec)
-        vs.append(s_vec)
-    return vt, vs
-
-
-def _spread(tsk, src, local):
-    """Share the rotation of a mapped joint with the unmapped joints of the chain above it.
-
-    For a mapped joint ``B`` whose ancestors up to the nearest mapped joint ``P`` are unmapped
-    single-child joints ``u_1..u_n``, the chain's rotation relative to ``P``,
-    ``T = L_1 ... L_n local_B``, is kept; its change from rest ``D = T T0^-1`` is cut into
-    ``n + 1`` equal parts ``d`` (same axis, angle / (n + 1)) and joint ``u_i`` turns by ``d^i``
-    (so ``B`` ends where the unspread chain put its rotation, and the bend is even).
-    """
-    for b in range(tsk.num_joints):
-        if src[b] < 0:
-            continue
-        chain = []
-        p = tsk.parents[b]
-        while p >= 0 and src[p] < 0 and len(tsk.children(p)) == 1:
-            chain.append(p)
-            p = tsk.parents[p]
-        if not chain or p < 0 or src[p] < 0:
-            continue
-        joints = chain[::-1] + [b]
-        rest = [quat_to_matrix(tsk.rest_rotation[j].astype(np.float64)) for j in joints]
-        total = local[:, joints[0]].copy()
-        for j in joints[1:]:
-            total = total @ local[:, j]
-        rest_total = np.eye(3)
-        for r in rest:
-            rest_total = rest_total @ r
-        q = matrix_to_quat(total @ rest_total.T)
-        angle = 2 * np.arccos(np.clip(q[:, 3], -1, 1))
-        axis = q[:, :3] / np.maximum(np.linalg.norm(q[:, :3], axis=1, keepdims=True), 1e-12)
-        n = len(joints)
-        prev = np.broadcast_to(np.eye(3), total.shape)
-        prefix = np.eye(3)
-        for i, j in enumerate(joints[:-1]):
-            prefix = prefix @ rest[i]
-            f = (i + 1) / n
-            part = np.concatenate([axis * np.sin(angle * f / 2)[:, None], np.cos(angle * f / 2)[:, None]], axis=1)
-            g = quat_to_matrix(part) @ prefix
-            local[:, j] = np.swapaxes(prev, -1, -2) @ g
-            prev = g
-        local[:, b] = np.swapaxes(prev, -1, -2) @ total
-
-
-def _fk(tsk, local, trans):
-    """``(lin (F, J, 3, 3), pos (F, J, 3))``: world linear parts and origins of a posed target
-    (rest translations, except the tracks in ``trans`` (joint -> (F, 3)), rest scales)."""
-    nf = local.shape[0]
-    t = np.broadcast_to(tsk.rest_translation.astype(np.float64), (nf,) + tsk.rest_translation.shape).copy()
-    for j, v in trans.items():
-        t[:, j] = v
-    s = tsk.rest_scale.astype(np.float64)
-    lin = np.empty((nf, tsk.num_joints, 3, 3))
-    pos = np.empty((nf, tsk.num_joints, 3))
-    for j, p in enumerate(tsk.parents):
-        m = local[:, j] * s[j][None, None, :]
-        if p < 0:
-            lin[:, j], pos[:, j] = m, t[:, j]
-        else:
-            lin[:, j] = lin[:, p] @ m
-            pos[:, j] = pos[:, p] + np.einsum("fab,fb->fa", lin[:, p], t[:, j])
-    return lin, pos
-
-
-def _hips_local(tsk, local, trans, hips, world_pos):
-    """The hips' local translation that puts them at ``world_pos (F, 3)``."""
-    p = tsk.parents[hips]
-    if p < 0:
-        return np.asarray(world_pos, np.float64)
-    lin, pos = _fk(tsk, local, {j: v for j, v in trans.items() if j != hips})
-    return np.einsum("fab,fb->fa", np.linalg.inv(lin[:, p]), world_pos - pos[:, p])
 
 
 def with_clip(model: Model, clip: Clip) -> Model:

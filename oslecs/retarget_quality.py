@@ -15,8 +15,8 @@ from .footplant import contact_runs, foot_contacts, ground_velocity
 from .jointmap import JointMap
 from .model import Clip, Model
 from .profile import SIDES
-from .retarget import (_prepare_map, _rotations, axes_rotation, leg_length, reference_pose, sample_world, sole_joints,
-                       with_clip)
+from .retarget import _prepare_map, axes_rotation, reference_pose, sample_world, with_clip
+from .retarget_math import _rotations, leg_length, sole_joints
 from .rig import mesh_nodes
 
 #: Limits beyond which :func:`problems` reports (leg lengths, degrees, ratios).

@@ -262,6 +262,18 @@ def build(convention: str, pose: str = "T", *, up: str = "+Y", units: float = 1.
             v = sided.get(slot)
             return v[si] if v else None
 
+        def limb(parent, bones, side, si):
+            """The joints of ``bones`` ((slot, next slot) pairs) below ``parent``, with the
+            convention's twist joints beside and segment joints between them; the last parent."""
+            for slot, nxt in bones:
+                parent = add(nm(slot), parent, p(slot), slot, side)
+                middle = (np.array(p(slot)) + np.array(p(nxt))) / 2
+                if c.get("twists", {}).get(slot):
+                    add(c["twists"][slot][si], parent, middle + [0, 0, 0.001], "twist", side)
+                if c.get("segments", {}).get(slot):
+                    parent = add(c["segments"][slot][si], parent, middle, "segment", side)
+            return parent
+
         # arm
         parent = arms_parent
         if nm("clavicle"):
@@ -269,14 +281,7 @@ def build(convention: str, pose: str = "T", *, up: str = "+Y", units: float = 1.
         if c.get("before", {}).get("upper_arm"):
             mid = (np.array(p("clavicle")) + np.array(p("upper_arm"))) / 2
             parent = add(c["before"]["upper_arm"][si], parent, mid + [0, 0.01, 0], "before_upper_arm", side)
-        for slot, nxt in (("upper_arm", "forearm"), ("forearm", "hand")):
-            parent = add(nm(slot), parent, p(slot), slot, side)
-            if c.get("twists", {}).get(slot):
-                add(c["twists"][slot][si], parent, (np.array(p(slot)) + np.array(p(nxt))) / 2 + [0, 0, 0.001],
-                    "twist", side)
-            if c.get("segments", {}).get(slot):
-                parent = add(c["segments"][slot][si], parent, (np.array(p(slot)) + np.array(p(nxt))) / 2, "segment",
-                             side)
+        parent = limb(parent, (("upper_arm", "forearm"), ("forearm", "hand")), side, si)
         hand = add(nm("hand"), parent, p("hand"), "hand", side)
         if nm("finger1"):
             f1 = add(nm("finger1"), hand, p("finger1"), "finger", side)
@@ -288,14 +293,7 @@ def build(convention: str, pose: str = "T", *, up: str = "+Y", units: float = 1.
         parent = legs_parent
         if c.get("pelvis_side"):
             parent = add(c["pelvis_side"][si], parent, p("pelvis_side"), "pelvis_side", side)
-        for slot, nxt in (("upper_leg", "lower_leg"), ("lower_leg", "foot")):
-            parent = add(nm(slot), parent, p(slot), slot, side)
-            if c.get("twists", {}).get(slot):
-                add(c["twists"][slot][si], parent, (np.array(p(slot)) + np.array(p(nxt))) / 2 + [0, 0, 0.001],
-                    "twist", side)
-            if c.get("segments", {}).get(slot):
-                parent = add(c["segments"][slot][si], parent, (np.array(p(slot)) + np.array(p(nxt))) / 2, "segment",
-                             side)
+        parent = limb(parent, (("upper_leg", "lower_leg"), ("lower_leg", "foot")), side, si)
         if c.get("ik_feet"):
             add(f"{nm('lower_leg')}_end", parent, p("foot"), "end", side)
             parent = root_parent
