@@ -185,7 +185,8 @@ def two_bone_ik_fn(time, phase, params, joint_data, joints, pose):
 def _two_bone_data(skeleton, joints, options):
     """``(3, 4)``: row 0 is the bend direction in the upper joint's rest frame and keep_end."""
     if len(joints) != 3:
-        raise ApiError(f"effect 'two_bone_ik': takes 3 joints (upper, middle, end: hip, knee, ankle), got {len(joints)}")
+        raise ApiError(f"effect 'two_bone_ik': takes 3 joints (upper, middle, end: hip, knee, ankle), "
+                       f"got {len(joints)}")
     u, m, e = (int(j) for j in joints)
     if u not in skeleton.descendants(m).tolist() and m not in skeleton.descendants(u).tolist():
         raise ApiError(f"effect 'two_bone_ik': the middle joint {skeleton.names[m]!r} is not below the upper joint "

@@ -12,10 +12,10 @@ middle joint's current offset from the upper-to-end line; a straight chain bends
 turns the plane towards it). Bone lengths are kept; a target out of reach is approached softly
 over the last ``soft`` fraction of the chain's length (no snap to full extension), one closer
 than the difference of the bone lengths is clamped. The softening only covers the way from the
-chain's current extension to full reach, so a chain already straight stays straight. Each bone turns by the smallest rotation that
-takes it where it must go; the end joint keeps its world rotation (or turns with the middle
-bone), and its origin is put at the middle bone's new end, so an end that is not the middle
-joint's child (an IK-target foot) follows too.
+chain's current extension to full reach, so a chain already straight stays straight. Each bone
+turns by the smallest rotation that takes it where it must go; the end joint keeps its world
+rotation (or turns with the middle bone), and its origin is put at the middle bone's new end,
+so an end that is not the middle joint's child (an IK-target foot) follows too.
 
 **Aim chain** (``joints``: bottom to top, e.g. spine, chest, neck, head). The last joint's
 ``forward`` turns towards ``target``, by at most ``limit`` degrees and by ``weight``, the turn

@@ -69,7 +69,8 @@ VOCABULARY = {
     "shoulder": {"clavicle": 0.6, "upper_arm": 0.6}, "shldr": {"upper_arm": 0.9},
     "upperarm": {"upper_arm": 1.0}, "uparm": {"upper_arm": 1.0}, "armupper": {"upper_arm": 1.0},
     "uarm": {"upper_arm": 0.9}, "humerus": {"upper_arm": 0.9}, "arm": {"upper_arm": 0.8, "forearm": 0.2},
-    "bicep": {"upper_arm": 0.7}, "forearm": {"forearm": 1.0}, "lowerarm": {"forearm": 1.0}, "armlower": {"forearm": 1.0},
+    "bicep": {"upper_arm": 0.7}, "forearm": {"forearm": 1.0}, "lowerarm": {"forearm": 1.0},
+    "armlower": {"forearm": 1.0},
     "loarm": {"forearm": 1.0}, "farm": {"forearm": 0.9}, "elbow": {"forearm": 0.9}, "radius": {"forearm": 0.6},
     "ulna": {"forearm": 0.6}, "wrist": {"hand": 1.0}, "hand": {"hand": 0.9}, "palm": {"hand": 0.6},
     "fist": {"hand": 0.7}, "carpal": {"hand": 0.6}, "mitt": {"hand": 0.5},
@@ -84,7 +85,8 @@ VOCABULARY = {
     "toe": {"toe": 1.0}, "toes": {"toe": 1.0}, "toebase": {"toe": 1.0}, "ball": {"toe": 0.9},
     "metatarsals": {"toe": 0.4, "foot": 0.2}, "forefoot": {"toe": 0.7},
     # vertebrae (Xsens MVN): lumbar and thoracic spine segments
-    "l5": {"spine": 0.8}, "l3": {"spine": 0.8}, "l1": {"spine": 0.8}, "t12": {"spine": 0.8}, "t8": {"chest": 0.6, "spine": 0.5},
+    "l5": {"spine": 0.8}, "l3": {"spine": 0.8}, "l1": {"spine": 0.8}, "t12": {"spine": 0.8},
+    "t8": {"chest": 0.6, "spine": 0.5},
     "pubis": {"hips": 0.6},
 }
 

@@ -150,7 +150,8 @@ class JointMap:
         lines.append(f"{mapped} of {len(t)} target joints mapped; source reference pose: "
                      f"{self.source_profile.reference}")
         lines.append("doubtful pairs (confidence below %.1f): %s" % (DOUBTFUL, ", ".join(self.doubtful) or "none"))
-        lines.append("unmapped target joints (keep their rest rotation): " + (", ".join(self.unmapped_target) or "none"))
+        lines.append("unmapped target joints (keep their rest rotation): "
+                     + (", ".join(self.unmapped_target) or "none"))
         lines.append("unused source joints: " + (", ".join(self.unmapped_source) or "none"))
         return "\n".join(lines)
 
@@ -284,7 +285,8 @@ def auto_map(source, target, overrides=None, *, source_clip: str | None = None) 
                                    f"{sc.index(sj) + 1} of {len(sc)}")
             for tj in tc:
                 if src[tj] < 0:
-                    reasons[tj] = f"{chain} chain is longer in the target ({len(tc)} joints) than in the source ({len(sc)})"
+                    reasons[tj] = (f"{chain} chain is longer in the target ({len(tc)} joints) than in the source "
+                                   f"({len(sc)})")
     # Equal normalised names for the rest (deforming target joints only), where the parents agree.
     by_key = {}
     for j, name in enumerate(ssk.names):

@@ -46,7 +46,8 @@ def _height(model: Model, profile) -> float:
 def _document(source_clip: str, result: Clip, scales, ups, places, camera, size, fps, seconds, out) -> dict:
     return {
         "scene": {"name": "retarget preview"},
-        "models": {"source": {"path": "procedural:humanoid", "scale": scales[0], "up": ups[0], "tint": [0.55, 0.7, 1.0]},
+        "models": {"source": {"path": "procedural:humanoid", "scale": scales[0], "up": ups[0],
+                              "tint": [0.55, 0.7, 1.0]},
                    "target": {"path": "procedural:humanoid", "scale": scales[1], "up": ups[1]}},
         "crowd": [{"model": "source", "clip": source_clip, "mode": "loop",
                    "placement": {"kind": "list", "positions": [list(places[0])]}},

@@ -101,7 +101,8 @@ def quality(source: Model, clip_name: str, target: Model, retargeted: Clip, join
       hands and feet relative to the hips, in leg lengths (with and without the mean offset);
     - ``max_step_deg`` / ``source_max_step_deg``: largest frame-to-frame change of a mapped
       joint's local rotation (a flip shows as a jump); ``frames``, ``leg_length``, ``scale``,
-      ``names`` (the role joints' names, for messages).
+      ``names`` (the role joints' names, for messages); ``upright`` {``source``, ``target``}:
+      whether each figure stands (:attr:`oslecs.profile.Profile.upright`).
     """
     jm = joint_map if joint_map is not None else _prepare_map(source, clip_name, target, None)
     tsk, ssk = target.skeleton, source.skeleton
@@ -124,7 +125,8 @@ def quality(source: Model, clip_name: str, target: Model, retargeted: Clip, join
     lt = leg_length(pt0, troles) or leg_length(pt0, tprof.roles)
     ls = leg_length(ref[:, :3, 3], sroles) or leg_length(ref[:, :3, 3], jm.source_profile.roles)
     out = {"frames": len(times), "leg_length": lt, "scale": (lt / ls) if lt and ls else None,
-           "names": {r: tsk.names[j] for r, j in troles.items()}}
+           "names": {r: tsk.names[j] for r, j in troles.items()},
+           "upright": {"source": jm.source_profile.upright, "target": tprof.upright}}
     if not lt or not ls:
         return out
     # Posture.
@@ -197,7 +199,8 @@ def quality(source: Model, clip_name: str, target: Model, retargeted: Clip, join
     # Limb directions.
     bones = []
     for side in SIDES:
-        for r1, r2 in (("upper_arm", "forearm"), ("forearm", "hand"), ("upper_leg", "lower_leg"), ("lower_leg", "foot")):
+        for r1, r2 in (("upper_arm", "forearm"), ("forearm", "hand"), ("upper_leg", "lower_leg"),
+                       ("lower_leg", "foot")):
             a_, b_ = f"{side}_{r1}", f"{side}_{r2}"
             if a_ in troles and b_ in troles:
                 ang = _angle(pt[:, troles[b_]] - pt[:, troles[a_]], ps[:, sroles[b_]] - ps[:, sroles[a_]])
@@ -269,6 +272,14 @@ def problems(q: dict, grounded: bool = True) -> list:
     def nm(role):
         return f"{role.replace('_', ' ')} ({names[role]})" if role in names else role.replace("_", " ")
 
+    up = q.get("upright", {})
+    if up.get("source") != up.get("target"):  # a quadruped and a biped
+        what = ("the clip stands it up like the source" if up.get("source")
+                else "the clip puts it in the source's posture")
+        out.append(f"the {'target' if up.get('source') else 'source'} is no standing figure (its spine is at right "
+                   f"angles to its legs, as a quadruped's) but the {'source' if up.get('source') else 'target'} is: "
+                   f"{what}")
+
     post = q.get("posture")
     if post:
         if post["fold"] > LIMITS["fold"]:
@@ -294,7 +305,8 @@ def problems(q: dict, grounded: bool = True) -> list:
             if s > LIMITS["slide"]:
                 out.append(f"the {nm(f'{side}_foot')} slides {s:.2f} leg lengths while planted")
     mh = q.get("mesh_height")
-    if mh and "standing_min" in mh and (mh["standing_min"] < LIMITS["mesh_low"] or mh["standing_max"] > LIMITS["mesh_high"]):
+    if mh and "standing_min" in mh and (mh["standing_min"] < LIMITS["mesh_low"]
+                                        or mh["standing_max"] > LIMITS["mesh_high"]):
         out.append(f"while the source stands, the skinned mesh's height goes from {mh['standing_min']:.0%} to "
                    f"{mh['standing_max']:.0%} of its rest height (buried, folded or stretched)")
     for key, f in q.get("flexion", {}).items():

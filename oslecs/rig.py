@@ -19,8 +19,8 @@ def skin_weight(model: Model) -> np.ndarray:
     mesh = model.mesh
     out = np.zeros(model.skeleton.num_joints)
     if mesh.num_vertices and len(mesh.palette_joints):
-        per_entry = np.bincount(mesh.influence_joints.ravel(), weights=mesh.influence_weights.ravel().astype(np.float64),
-                                minlength=len(mesh.palette_joints))
+        weights = mesh.influence_weights.ravel().astype(np.float64)
+        per_entry = np.bincount(mesh.influence_joints.ravel(), weights=weights, minlength=len(mesh.palette_joints))
         np.add.at(out, mesh.palette_joints, per_entry[:len(mesh.palette_joints)])
     return out
 

@@ -35,8 +35,8 @@ def standing(p, roles, model):
 
 def leg(p, roles, sk, side):
     j = [sk.index(roles[f"{side}_{r}"]) for r in ("upper_leg", "lower_leg", "foot")]
-    return np.linalg.norm(p[..., j[1], :] - p[..., j[0], :], axis=-1) + np.linalg.norm(p[..., j[2], :] - p[..., j[1], :],
-                                                                                      axis=-1)
+    thigh = np.linalg.norm(p[..., j[1], :] - p[..., j[0], :], axis=-1)
+    return thigh + np.linalg.norm(p[..., j[2], :] - p[..., j[1], :], axis=-1)
 
 
 def bend(p, sk, roles, side, a, b, c):

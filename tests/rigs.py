@@ -55,7 +55,8 @@ CONVENTIONS = {
         sided=_limbs("{S}{W}", "Left", "Right", dict(
             clavicle="Shoulder", upper_arm="Arm", forearm="ForeArm", hand="Hand", finger1="HandIndex1",
             finger2="HandIndex2", thumb="HandThumb1", upper_leg="UpLeg", lower_leg="Leg", foot="Foot", toe="ToeBase")),
-        twists={"upper_arm": _pair("{S}ArmRoll", "Left", "Right"), "upper_leg": _pair("{S}UpLegRoll", "Left", "Right")}),
+        twists={"upper_arm": _pair("{S}ArmRoll", "Left", "Right"),
+                "upper_leg": _pair("{S}UpLegRoll", "Left", "Right")}),
     "biped": dict(
         root="Bip01", hips="Bip01 Pelvis", spine=["Bip01 Spine", "Bip01 Spine1"], chest="Bip01 Spine2",
         neck=["Bip01 Neck"], head="Bip01 Head", head_end="Bip01 HeadNub", legs_from="spine0", arms_from="neck0",
@@ -69,7 +70,8 @@ CONVENTIONS = {
         sided=_limbs("{W}_{S}", "l", "r", dict(
             clavicle="clavicle", upper_arm="upperarm", forearm="lowerarm", hand="hand", finger1="middle_01",
             finger2="middle_02", thumb="thumb_01", upper_leg="thigh", lower_leg="calf", foot="foot", toe="ball")),
-        twists={"upper_arm": _pair("upperarm_twist_01_{S}", "l", "r"), "lower_leg": _pair("calf_twist_01_{S}", "l", "r")},
+        twists={"upper_arm": _pair("upperarm_twist_01_{S}", "l", "r"),
+                "lower_leg": _pair("calf_twist_01_{S}", "l", "r")},
         helpers=["ik_foot_root", "ik_foot_l", "ik_foot_r"]),
     "rigify": dict(
         hips="DEF-spine", spine=["DEF-spine.001", "DEF-spine.002"], chest="DEF-spine.003",
@@ -77,20 +79,22 @@ CONVENTIONS = {
         sided=_limbs("DEF-{W}.{S}", "L", "R", dict(
             clavicle="shoulder", upper_arm="upper_arm", forearm="forearm", hand="hand", finger1="f_middle.01",
             finger2="f_middle.02", thumb="thumb.01", upper_leg="thigh", lower_leg="shin", foot="foot", toe="toe")),
-        segments={"upper_arm": _pair("DEF-upper_arm.{S}.001", "L", "R"), "upper_leg": _pair("DEF-thigh.{S}.001", "L", "R")},
+        segments={"upper_arm": _pair("DEF-upper_arm.{S}.001", "L", "R"),
+                  "upper_leg": _pair("DEF-thigh.{S}.001", "L", "R")},
         leaves={"hips": _pair("DEF-pelvis.{S}", "L", "R")}),
     "vrm": dict(
         hips="hips", spine=["spine", "chest"], chest="upperChest", neck=["neck"], head="head",
         sided=_limbs("{S}{W}", "left", "right", dict(
             clavicle="Shoulder", upper_arm="UpperArm", forearm="LowerArm", hand="Hand", finger1="MiddleProximal",
-            finger2="MiddleIntermediate", thumb="ThumbProximal", upper_leg="UpperLeg", lower_leg="LowerLeg", foot="Foot",
-            toe="Toes"))),
+            finger2="MiddleIntermediate", thumb="ThumbProximal", upper_leg="UpperLeg", lower_leg="LowerLeg",
+            foot="Foot", toe="Toes"))),
     "vroid": dict(
-        hips="J_Bip_C_Hips", spine=["J_Bip_C_Spine", "J_Bip_C_Chest"], chest="J_Bip_C_UpperChest", neck=["J_Bip_C_Neck"],
-        head="J_Bip_C_Head",
+        hips="J_Bip_C_Hips", spine=["J_Bip_C_Spine", "J_Bip_C_Chest"], chest="J_Bip_C_UpperChest",
+        neck=["J_Bip_C_Neck"], head="J_Bip_C_Head",
         sided=_limbs("J_Bip_{S}_{W}", "L", "R", dict(
             clavicle="Shoulder", upper_arm="UpperArm", forearm="LowerArm", hand="Hand", finger1="Middle1",
-            finger2="Middle2", thumb="Thumb1", upper_leg="UpperLeg", lower_leg="LowerLeg", foot="Foot", toe="ToeBase"))),
+            finger2="Middle2", thumb="Thumb1", upper_leg="UpperLeg", lower_leg="LowerLeg", foot="Foot",
+            toe="ToeBase"))),
     "smpl": dict(
         hips="Pelvis", spine=["Spine1", "Spine2"], chest="Spine3", neck=["Neck"], head="Head",
         sided=_limbs("{S}_{W}", "L", "R", dict(
@@ -109,8 +113,8 @@ CONVENTIONS = {
         hips="hip", pelvis_single="pelvis", spine=["abdomenLower", "abdomenUpper", "chestLower"], chest="chestUpper",
         neck=["neckLower", "neckUpper"], head="head",
         sided=_limbs("{S}{W}", "l", "r", dict(
-            clavicle="Collar", upper_arm="ShldrBend", forearm="ForearmBend", hand="Hand", finger1="Mid1", finger2="Mid2",
-            thumb="Thumb1", upper_leg="ThighBend", lower_leg="Shin", foot="Foot", toe="Toe")),
+            clavicle="Collar", upper_arm="ShldrBend", forearm="ForearmBend", hand="Hand", finger1="Mid1",
+            finger2="Mid2", thumb="Thumb1", upper_leg="ThighBend", lower_leg="Shin", foot="Foot", toe="Toe")),
         segments={"upper_arm": _pair("{S}ShldrTwist", "l", "r"), "forearm": _pair("{S}ForearmTwist", "l", "r"),
                   "upper_leg": _pair("{S}ThighTwist", "l", "r")}),
     "biovision": dict(  # old mocap: a joint named after where its bone starts

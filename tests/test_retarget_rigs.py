@@ -114,6 +114,12 @@ def test_an_implausible_result_warns_naming_joints_and_strict_raises():
         retarget(source, "walk", target, fps=30)  # the automatic map is fine
 
 
+def test_a_quadruped_is_said_to_be_one():
+    fox = oslecs.load(asset("gltf/khronos/Fox.glb"))
+    with pytest.warns(RetargetWarning, match="the target is no standing figure .* the clip stands it up"):
+        retarget(_walk(), "walk", fox, fps=30)
+
+
 def _map_args(pairs, base):
     return [a for t, s in pairs.items() if s != base[t] for a in ("--map", f"{t}={s or ''}")]
 
