@@ -73,6 +73,45 @@ def test_a_blender_export_walks_upright_on_the_ground(tmp_path, convention, pose
     check_motion(source, "walk", target, result, CMU, want, locomotion=True)
 
 
+@pytest.mark.parametrize("pose", ["T", "A", "run"])
+@pytest.mark.parametrize("convention", sorted(CONVENTIONS))
+def test_every_convention_walks(tmp_path, convention, pose):
+    """The CMU walk onto a rig of each naming convention (tests/rigs.py); the running rest pose
+    written as a Blender export (armature turned Z-up, centimetres, mesh nodes, inert helpers)."""
+    source = _walk()
+    if pose == "run":
+        target, roles = _exported(tmp_path, convention, pose)
+    else:
+        target, roles = build(convention, pose=pose)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RetargetWarning)
+        result = retarget(source, "walk", target, fps=30)
+    check_motion(source, "walk", target, result, CMU, _sided_roles(roles), locomotion=True)
+
+
+@pytest.mark.parametrize("pose", ["T", "run"])
+@pytest.mark.parametrize("convention", sorted(CONVENTIONS))
+def test_every_convention_as_a_source(tmp_path, convention, pose):
+    """Motion capture named in each convention: the CMU walk put on a rig of the convention, saved
+    as BVH, read back and retargeted onto Cesium Man (whose names say little)."""
+    from oslecs.export import save_bvh
+    from oslecs.retarget import with_clip
+    from tests.test_profile import SHARED_ROLES
+
+    rig, roles = build(convention, pose=pose)
+    walk = retarget(_walk(), "walk", rig, fps=30)
+    path = tmp_path / f"{convention}.bvh"
+    save_bvh(with_clip(rig, walk), walk, path)
+    source = oslecs.load(path)
+    clip = next(iter(source.clips))
+    cesium = oslecs.load(asset("gltf/khronos/CesiumMan.glb"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RetargetWarning)
+        result = retarget(source, clip, cesium, fps=30)
+    check_motion(source, clip, cesium, result, _sided_roles(roles), SHARED_ROLES["gltf/khronos/CesiumMan.glb"],
+                 locomotion=True)
+
+
 def test_ik_target_feet_end_their_legs(tmp_path):
     source = _walk()
     target, roles = _exported(tmp_path, "quaternius", "run")
