@@ -123,7 +123,7 @@ def _retarget(args) -> int:
     print(f"retargeted {source.name}:{clip} onto {target.name}: clip {result.name!r}, {result.frame_count} frames, "
           f"{result.duration:.3g} s")
     q = quality(source, clip, target, result, joint_map)
-    print(format_quality(q))
+    print(format_quality(q, with_problems=False))
     found = problems(q)
     if found:
         text = f"{source.name}:{clip} onto {target.name} looks implausible: " + "; ".join(found)
@@ -141,7 +141,7 @@ def _retarget(args) -> int:
     if args.preview:
         from .retarget_preview import preview
 
-        summary = preview(source, clip, target, result, args.preview)
+        summary = preview(source, clip, target, result, args.preview, joint_map=joint_map)
         print(f"wrote {summary['output']}: {summary['frames']} frames, the source's skeleton (left) beside "
               f"{target.name} (right)")
     return 0

@@ -188,7 +188,7 @@ def _two_bone_data(skeleton, joints, options):
         raise ApiError(f"effect 'two_bone_ik': takes 3 joints (upper, middle, end: hip, knee, ankle), "
                        f"got {len(joints)}")
     u, m, e = (int(j) for j in joints)
-    if u not in skeleton.descendants(m).tolist() and m not in skeleton.descendants(u).tolist():
+    if m not in skeleton.descendants(u).tolist():
         raise ApiError(f"effect 'two_bone_ik': the middle joint {skeleton.names[m]!r} is not below the upper joint "
                        f"{skeleton.names[u]!r}")
     pos = skeleton.rest_world[:, :3, 3]

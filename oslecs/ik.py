@@ -18,9 +18,10 @@ rotation (or turns with the middle bone), and its origin is put at the middle bo
 so an end that is not the middle joint's child (an IK-target foot) follows too.
 
 **Aim chain** (``joints``: bottom to top, e.g. spine, chest, neck, head). The last joint's
-``forward`` turns towards ``target``, by at most ``limit`` degrees and by ``weight``, the turn
-shared between the joints in the proportions of ``share`` (each joint turns about its own
-origin, carrying the ones above); two passes correct for the head's own displacement.
+``forward`` turns towards ``target`` by ``weight`` times the angle to it (that angle capped at
+``limit`` degrees), the turn shared between the joints in the proportions of ``share`` (each
+joint turns about its own origin, carrying the ones above); a full aim (``weight`` 1) takes a
+second pass for the head's own displacement.
 """
 
 from __future__ import annotations
@@ -189,7 +190,7 @@ def solve_aim_chain(pose, joints, shares, fx, fy, fz, tx, ty, tz, limit, weight)
         return
     last = joints[n - 1]
     turned = 0.0
-    for _ in range(2):
+    for p in range(2 if w >= 1.0 else 1):  # a full aim corrects for the head's own move once
         gx = pose[last, 0, 0] * fx + pose[last, 0, 1] * fy + pose[last, 0, 2] * fz
         gy = pose[last, 1, 0] * fx + pose[last, 1, 1] * fy + pose[last, 1, 2] * fz
         gz = pose[last, 2, 0] * fx + pose[last, 2, 1] * fy + pose[last, 2, 2] * fz
@@ -203,7 +204,8 @@ def solve_aim_chain(pose, joints, shares, fx, fy, fz, tx, ty, tz, limit, weight)
         s = math.sqrt(cx * cx + cy * cy + cz * cz)
         if s < 1e-9:
             return
-        angle = min(math.atan2(s, gx * dx + gy * dy + gz * dz) * w, max(limit * w - turned, 0.0))
+        theta = math.atan2(s, gx * dx + gy * dy + gz * dz)
+        angle = min(theta, limit) * w if p == 0 else min(theta, max(limit - turned, 0.0))
         if angle <= 0.0:
             return
         turned += angle

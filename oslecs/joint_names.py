@@ -36,8 +36,6 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-#: Every role of the humanoid profile that is not a chain, without its side.
-UNSIDED_ROLES = ("hips", "spine", "chest", "neck", "head")
 ARM_ROLES = ("clavicle", "upper_arm", "forearm", "hand")
 LEG_ROLES = ("upper_leg", "lower_leg", "foot", "toe")
 SIDED_ROLES = ARM_ROLES + LEG_ROLES

@@ -195,7 +195,11 @@ def consistent_profiles(sp: Profile, tp: Profile, source_of) -> tuple:
         up, fwd, left = body_frame(p.positions, roles) if "hips" in roles else (p.up, p.forward, p.left)
         notes = {r: (p.notes.get(r, "") if p.roles.get(r) == j else "from the joint map") for r, j in roles.items()}
         conf = {r: (p.confidence.get(r, 0.5) if p.roles.get(r) == j else 1.0) for r, j in roles.items()}
-        return dataclasses.replace(p, roles=roles, up=up, forward=fwd, left=left, notes=notes, confidence=conf)
+        # an IK-target foot stays one while the map keeps its foot and lower leg
+        ik = tuple(s for s in p.ik_feet if all(roles.get(f"{s}_{r}", -1) == p.roles.get(f"{s}_{r}")
+                                                for r in ("foot", "lower_leg")))
+        return dataclasses.replace(p, roles=roles, up=up, forward=fwd, left=left, notes=notes, confidence=conf,
+                                   ik_feet=ik)
 
     return remake(sp, sroles), remake(tp, troles)
 

@@ -74,7 +74,8 @@ class Profile:
         Why each role got its joint.
     confidence : dict of str to float
         Per role, 0..1: names that agree with the structure give about 1, structure alone about
-        0.55, a name that says another role or side 0.3-0.45.
+        0.55, a name alone (no structure found for it) 0.5, a name that says another role or
+        side 0.3-0.45.
     ik_feet : tuple of str
         Sides whose foot does not hang from its lower leg (an IK-target foot).
     candidates : (J,) bool
@@ -100,14 +101,15 @@ class Profile:
         return "hips" in self.roles
 
     @property
-    def upright(self) -> bool:
+    def upright(self) -> bool | None:
         """A standing figure: from the feet the legs and from the hips the spine go the same way
-        (within 50 degrees; a quadruped's spine is at right angles to its legs)."""
+        (within 50 degrees; a quadruped's spine is at right angles to its legs). None when the
+        profile lacks the hips, the head (or chest) or the legs to tell."""
         r, p = self.roles, self.positions
         top = r.get("head", r.get("chest"))
-        feet = [r[f"{s}_{k}"] for s in SIDES for k in ("foot", "lower_leg") if f"{s}_{k}" in r][:2]
+        feet = _lower_joints(r)
         if "hips" not in r or top is None or not feet:
-            return False
+            return None
         spine, legs = p[top] - p[r["hips"]], p[r["hips"]] - np.mean(p[feet], axis=0)
         n = np.linalg.norm(spine) * np.linalg.norm(legs)
         return bool(n > 0 and spine @ legs / n > np.cos(np.radians(50)))
@@ -161,10 +163,19 @@ def body_up(positions, roles) -> np.ndarray:
     top = roles.get("head", roles.get("chest", roles.get("neck")))
     if hips is not None and top is not None:
         up += _unit(p[top] - p[hips])
-    feet = [roles[f"{s}_{r}"] for s in SIDES for r in ("foot", "lower_leg") if f"{s}_{r}" in roles][:2]
+    feet = _lower_joints(roles)
     if hips is not None and feet:
         up += _unit(p[hips] - np.mean(p[feet], axis=0))
     return _unit(up)
+
+
+def _lower_joints(roles) -> list:
+    """Both feet, else both knees (lower legs), else whichever of them there are."""
+    for r in ("foot", "lower_leg"):
+        both = [roles[f"{s}_{r}"] for s in SIDES if f"{s}_{r}" in roles]
+        if len(both) == 2:
+            return both
+    return [roles[f"{s}_{r}"] for s in SIDES for r in ("foot", "lower_leg") if f"{s}_{r}" in roles][:1]
 
 
 def body_frame(positions, roles, up_hint=None):

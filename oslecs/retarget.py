@@ -109,7 +109,7 @@ def _key_times(clip: Clip, fps) -> np.ndarray:
             times = np.append(times, clip.duration)
         return times
     times = np.unique(np.asarray(clip.times, dtype=np.float64))
-    times = times[(times >= 0) & (times <= clip.duration + 1e-9)]
+    times = times[(times >= 0) & (times <= clip.duration * (1 + 1e-6) + 1e-6)]  # key times may be float32
     return times if len(times) else np.zeros(1)
 
 
@@ -174,7 +174,8 @@ def retarget(source: Model, clip_name: str, target: Model, joint_map=None, *, na
     ground : bool
         Put the result on the target's ground (see the module doc).
     plant_feet : bool
-        Lock the target's feet while the source's are planted (two-bone IK, baked).
+        Lock the target's feet while the source's are planted (two-bone IK, baked). Planting
+        needs the ground: with ``ground=False`` nothing is planted.
     check, strict : bool
         Measure the result (:func:`oslecs.retarget_quality.quality`) and warn
         (:class:`RetargetWarning`), or raise ApiError with ``strict``, naming what is implausible.
@@ -203,7 +204,7 @@ def retarget(source: Model, clip_name: str, target: Model, joint_map=None, *, na
     if ground:
         job.clamp_feet()
     label = name if name is not None else f"{clip_name}@{target.name}"
-    result = job.clip(label, spread, float(times[-1]) if fps is None else clip.duration)
+    result = job.clip(label, max(float(clip.duration), float(times[-1])))
     if check or strict:
         from .retarget_quality import problems, quality
 
@@ -450,7 +451,7 @@ class _Job(FeetMixin):
         return r
 
     # -- the clip ------------------------------------------------------------------------------
-    def clip(self, label, spread, duration):
+    def clip(self, label, duration):
         tracks = {}
         for j, t in self.trans.items():
             tracks[(j, TRANSLATION)] = (self.times, t, "LINEAR")

@@ -234,7 +234,7 @@ class FeetMixin:
             pos, locks = make_locks()
         self.lower_hips(pos, [roles for _, roles, _ in legs], locks)
         model = _posable(self.target)
-        clip = self.clip("_unplanted", False, float(self.times[-1]))
+        clip = self.clip("_unplanted", float(self.times[-1]))
         model = dataclasses.replace(model, clips={clip.name: clip})
         world = World(layers=1)
         ids = world.spawn(model, len(self.times), clip=clip.name, time=self.times, speed=0.0, mode="once")
@@ -252,9 +252,9 @@ class FeetMixin:
                 raised = free[low] + np.outer(floor - free[low] @ up, up)  # ... else lift the foot
                 free[low] = np.where(ok[:, None], turned, raised)
             w = np.clip(weights, 0.0, 1.0)
-            goal = free + w[:, None] * (targets - free)
-            world.add_effect(ids, "two_bone_ik", joints=[u, lo, f], target=goal, weight=np.maximum(w, low),
-                             bend=tp.forward)
+            goal = free + w[:, None] * (targets - free)  # the blend is in the goal: the solve goes all the way
+            world.add_effect(ids, "two_bone_ik", joints=[u, lo, f], target=goal,
+                             weight=((w > 0) | low).astype(np.float64), bend=tp.forward)
         world.step(0.0)
         r = _rotations(world.joint_world_matrices(model).astype(np.float64))
         for _, (u, lo, f), _ in legs:

@@ -105,13 +105,14 @@ def _facing(positions, roles) -> np.ndarray:
     return f / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])
 
 
-def preview(source: Model, clip_name: str, target: Model, result: Clip, out, *, size=(960, 540), fps: float = 30.0,
-            seconds: float | None = None) -> dict:
+def preview(source: Model, clip_name: str, target: Model, result: Clip, out, *, joint_map=None, size=(960, 540),
+            fps: float = 30.0, seconds: float | None = None) -> dict:
     """Render ``source``'s clip ``clip_name`` (its skeleton) beside ``target`` playing ``result``
     (from :func:`oslecs.retarget.retarget`) to ``out`` (.mp4, .gif or a folder of PNGs).
 
-    ``seconds``: how long (default: the clip, at most :data:`MAX_SECONDS`). Returns
-    ``{"output", "frames", "seconds"}``."""
+    ``joint_map``: the JointMap the retarget used (its profiles give each figure's up and
+    facing; default: :func:`~oslecs.jointmap.auto_map`'s). ``seconds``: how long (default: the
+    clip, at most :data:`MAX_SECONDS`). Returns ``{"output", "frames", "seconds"}``."""
     from .camera import Camera
     from .jointmap import auto_map
     from .render import Renderer
@@ -123,7 +124,7 @@ def preview(source: Model, clip_name: str, target: Model, result: Clip, out, *, 
         raise ApiError(f"preview: {source.name!r} has no clip {clip_name!r}")
     length = float(source.clips[clip_name].duration) if seconds is None else float(seconds)
     length = min(length if length > 0 else 1.0, MAX_SECONDS)
-    jm = auto_map(source, target, source_clip=clip_name)
+    jm = joint_map if joint_map is not None else auto_map(source, target, source_clip=clip_name)
     sp, tp = jm.source_profile, jm.target_profile
     ht, hs = _height(target, tp) or 1.0, _height(source, sp) or 1.0
     st = 1.0 if target.units == "m" and 0.5 < ht < 3.0 else HEIGHT_M / ht
@@ -157,7 +158,7 @@ def preview(source: Model, clip_name: str, target: Model, result: Clip, out, *, 
     half_h = math.atan(math.tan(half_v) * size[0] / size[1])
     span = 2 * gap + min(lateral, 2.0 * height)
     dist = 1.25 * max(0.5 * height / math.tan(half_v), 0.5 * span / math.tan(half_h))
-    centres = _centres(pt, ps, places, fps, frames)
+    centres = _centres(pt, ps, fps, frames)
     with Renderer(size[0], size[1]) as renderer:
         for model, (ids, rgb) in run.tints.items():
             renderer.set_tint(model, ids, rgb)
@@ -171,10 +172,11 @@ def preview(source: Model, clip_name: str, target: Model, result: Clip, out, *, 
     return {"output": str(out), "frames": frames, "seconds": frames / fps}
 
 
-def _centres(pt, ps, places, fps, frames, every=3) -> np.ndarray:
+def _centres(pt, ps, fps, frames, every=3) -> np.ndarray:
     """``(frames, 3)``: the pair's midpoint on the ground in each frame (from the probe's every
-    ``every``-th frame), smoothed over a second so the camera glides."""
-    mid = 0.5 * (pt.mean(axis=1) + ps.mean(axis=1)) + 0.5 * (np.asarray(places[0]) + np.asarray(places[1]))
+    ``every``-th frame, both figures at the origin: their places are symmetric about it),
+    smoothed over a second so the camera glides."""
+    mid = 0.5 * (pt.mean(axis=1) + ps.mean(axis=1))
     mid[:, 1] = 0.0
     idx = np.arange(frames)
     at = np.minimum(np.arange(len(mid)) * every, frames - 1)

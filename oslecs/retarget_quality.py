@@ -102,7 +102,7 @@ def quality(source: Model, clip_name: str, target: Model, retargeted: Clip, join
     - ``max_step_deg`` / ``source_max_step_deg``: largest frame-to-frame change of a mapped
       joint's local rotation (a flip shows as a jump); ``frames``, ``leg_length``, ``scale``,
       ``names`` (the role joints' names, for messages); ``upright`` {``source``, ``target``}:
-      whether each figure stands (:attr:`oslecs.profile.Profile.upright`).
+      whether each figure stands (:attr:`oslecs.profile.Profile.upright`; None: cannot tell).
     """
     jm = joint_map if joint_map is not None else _prepare_map(source, clip_name, target, None)
     tsk, ssk = target.skeleton, source.skeleton
@@ -273,7 +273,7 @@ def problems(q: dict, grounded: bool = True) -> list:
         return f"{role.replace('_', ' ')} ({names[role]})" if role in names else role.replace("_", " ")
 
     up = q.get("upright", {})
-    if up.get("source") != up.get("target"):  # a quadruped and a biped
+    if None not in (up.get("source"), up.get("target")) and up["source"] != up["target"]:  # a quadruped, a biped
         what = ("the clip stands it up like the source" if up.get("source")
                 else "the clip puts it in the source's posture")
         out.append(f"the {'target' if up.get('source') else 'source'} is no standing figure (its spine is at right "
@@ -290,7 +290,9 @@ def problems(q: dict, grounded: bool = True) -> list:
                        f"from the source's on average")
     fac = q.get("facing_deg")
     if fac and fac["mean"] > LIMITS["facing_deg"]:
-        out.append(f"the body (from {nm('left_upper_leg')} and {nm('right_upper_leg')}) faces {fac['mean']:.0f} "
+        pair = next((r for r in ("upper_leg", "upper_arm", "clavicle")  # the joints _facing read it from
+                     if f"left_{r}" in names and f"right_{r}" in names), "upper_leg")
+        out.append(f"the body (from {nm(f'left_{pair}')} and {nm(f'right_{pair}')}) faces {fac['mean']:.0f} "
                    f"degrees away from the source's facing")
     feet = q.get("feet") if grounded else None
     if feet:
@@ -320,8 +322,9 @@ def problems(q: dict, grounded: bool = True) -> list:
     return out
 
 
-def format_quality(q: dict) -> str:
-    """A few lines for printing: posture, facing, feet, limbs, then any problems."""
+def format_quality(q: dict, with_problems: bool = True) -> str:
+    """A few lines for printing: posture, facing, feet, limbs, then any problems (unless
+    ``with_problems`` is False: a caller that reports them itself)."""
     lines = []
     post = q.get("posture")
     if post:
@@ -355,6 +358,6 @@ def format_quality(q: dict) -> str:
     if "max_step_deg" in q:
         lines.append(f"  largest rotation step {q['max_step_deg']:.1f} deg (source {q['source_max_step_deg']:.1f}); "
                      f"{q['frames']} frames")
-    found = problems(q)
-    lines += [f"  PROBLEM: {p}" for p in found] or ["  no problems found"]
+    if with_problems:
+        lines += [f"  PROBLEM: {p}" for p in problems(q)] or ["  no problems found"]
     return "\n".join(lines)

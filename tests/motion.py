@@ -65,9 +65,19 @@ def runs(mask):
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
 
 
-def check_motion(source, clip, target, result, rs, rt, *, locomotion: bool, knee_r: float = 0.95):
+def world_steps(model, clip_name, times) -> np.ndarray:
+    """``(F-1, J)`` degrees: how far each joint's world rotation turns from one frame to the next."""
+    w = sample_world(model, clip_name, times)[:, :, :3, :3].astype(np.float64)
+    w = w / np.linalg.norm(w, axis=-2, keepdims=True)  # without scale
+    d = np.einsum("fjab,fjcb->fjac", w[1:], w[:-1])
+    return np.degrees(np.arccos(np.clip((np.trace(d, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+
+
+def check_motion(source, clip, target, result, rs, rt, *, locomotion: bool, knee_r: float = 0.95,
+                 flip_deg: float = 45.0):
     """Assert that ``result`` (``target``'s retarget of ``source``'s ``clip``) is plausible;
-    ``rs``, ``rt``: the joint name of each role in the source and the target."""
+    ``rs``, ``rt``: the joint name of each role in the source and the target. ``flip_deg``: how
+    much faster than its source joint a role joint may turn in one frame (a flip shows as more)."""
     ss, ts = source.skeleton, target.skeleton
     times = np.unique(result.times).astype(np.float64)
     times = times[times <= result.duration + 1e-6]
@@ -83,6 +93,12 @@ def check_motion(source, clip, target, result, rs, rt, *, locomotion: bool, knee
                 if np.ptp(bs) > 10:
                     r = np.corrcoef(bs, bt)[0, 1]
                     assert r >= (knee_r if b == "lower_leg" else 0.95), (side, b, r)
+    # no flips: each role joint turns from frame to frame about as its source joint does
+    step_t, step_s = world_steps(with_clip(target, result), result.name, times), world_steps(source, clip, times)
+    for role in sorted(rt.keys() & rs.keys()):
+        jt, js = ts.index(rt[role]), ss.index(rs[role])
+        excess = float((step_t[:, jt] - step_s[:, js]).max()) if len(step_t) else 0.0
+        assert excess <= flip_deg, f"{role} ({rt[role]}) turns {excess:.0f} degrees more than the source's in a frame"
     # feet: on the ground while planted, never far under it, not sliding
     soles = sorted({ts.index(rt[f"{s}_{r}"]) for s in ("left", "right") for r in ("foot", "toe")
                     if f"{s}_{r}" in rt})

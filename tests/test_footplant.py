@@ -104,7 +104,11 @@ def test_lock_targets_hold_still_and_ramp_over_the_blend_time():
     t, p, truth, up = _walk()
     heights = np.full(len(t), 0.05)
     targets, weights = lock_targets(p, truth, up, t, heights)
-    assert np.allclose(weights, contact_weights(truth, t))
+    # expected: 1 in a contact, falling linearly to 0 over BLEND_S from its nearest contact frame
+    inside = np.flatnonzero(truth)
+    gap = np.abs(t[:, None] - t[inside][None, :]).min(axis=1)
+    assert np.allclose(weights, np.clip(1 - gap / BLEND_S, 0, 1))
+    assert np.allclose(contact_weights(truth, t), weights)
     for a, b in contact_runs(truth):
         assert np.allclose(weights[a:b], 1.0)
         flat = targets[a:b] - np.outer(targets[a:b] @ up, up)

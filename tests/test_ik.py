@@ -1,6 +1,7 @@
-"""oslecs.ik through the effects framework: two_bone_ik and aim_chain on crowds, each checked
-against a plain numpy solve of the same geometry (law of cosines in the bend plane), on
-the built-in humanoid and on shared rigs; default joints from the humanoid profile."""
+"""oslecs.ik through the effects framework on crowds, on the built-in humanoid and on shared rigs:
+two_bone_ik against a plain numpy solve of the same geometry (law of cosines in the bend plane),
+aim_chain by the angles it must give (pointing, limit, weight, shares); default joints from the
+humanoid profile."""
 
 import itertools
 
@@ -168,8 +169,9 @@ def _forward(pose, j, f_local):
 def test_aim_chain_points_the_head_at_the_target_sharing_the_turn(name, humanoid):
     model = _model(name, humanoid)
     prof = model_profile(model)
-    chain = [model.skeleton.names[prof.roles[r]] for r in ("spine", "chest", "neck", "head") if r in prof.roles]
-    idx = [model.skeleton.index(j) for j in chain]
+    idx = prof.joints(("spine", "chest", "neck", "head"))
+    chain = [model.skeleton.names[j] for j in idx]
+    assert len(chain) >= 4  # the spine and neck chains included
     head = idx[-1]
     fwd_model = prof.forward
     f_local = np.linalg.solve(model.skeleton.rest_world[head, :3, :3], fwd_model)
@@ -204,6 +206,16 @@ def test_aim_chain_points_the_head_at_the_target_sharing_the_turn(name, humanoid
     assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 5.0 + 0.2
     idle = _crowd(model, effects=[("aim_chain", chain, {"target": targets, "weight": 0.0})])
     assert np.allclose(idle, before, atol=1e-6)
+    # weight: that share of the angle to the target (from where the head looked)
+    start = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", f0, (targets - hp) / np.linalg.norm(
+        targets - hp, axis=1, keepdims=True)), -1, 1)))
+    for w in (0.25, 0.5):
+        part = _crowd(model, effects=[("aim_chain", chain, {"target": targets, "limit": 180.0, "weight": w,
+                                                            "forward": fwd_model})])
+        f3 = _forward(part, head, f_local)
+        cos = np.einsum("ij,ij->i", f3, f0) / np.linalg.norm(f3, axis=1)
+        turned = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+        assert np.allclose(turned, w * start, atol=0.05 * start.max()), (w, turned / start)
 
 
 def test_default_joints_come_from_the_profile():
@@ -226,5 +238,7 @@ def test_bad_chains_say_what_is_wrong(humanoid):
         world.add_effect(ids, "two_bone_ik", ["LeftUpLeg", "LeftLeg"])
     with pytest.raises(ApiError, match="not below the upper joint"):
         world.add_effect(ids, "two_bone_ik", ["LeftUpLeg", "RightLeg", "RightFoot"])
+    with pytest.raises(ApiError, match="not below the upper joint"):  # upside down
+        world.add_effect(ids, "two_bone_ik", ["LeftLeg", "LeftUpLeg", "LeftFoot"])
     with pytest.raises(ApiError, match="forward must not be the zero vector"):
         world.add_effect(ids, "aim_chain", ["Spine", "Neck", "Head"], forward=(0, 0, 0))

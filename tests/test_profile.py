@@ -265,7 +265,7 @@ def test_every_shared_rig(path):
 
 def test_the_fox_is_not_a_standing_figure():
     prof = model_profile(load_shared("gltf/khronos/Fox.glb"))
-    assert prof.ok and not prof.upright
+    assert prof.ok and prof.upright is False
 
 
 @pytest.mark.parametrize("path", ["bvh/cmu_reallusion_cc/002_01.bvh", "bvh/bandai_namco/dataset-1_walk_normal_001.bvh"])

@@ -10,7 +10,7 @@ from oslecs.export import save_bvh, save_gltf_animation
 from oslecs.jointmap import auto_map
 from oslecs.model import ROTATION, TRANSLATION, Clip
 from oslecs.procedural import bone_mesh
-from oslecs.retarget import format_quality, quality, retarget, sample_world, with_clip
+from oslecs.retarget import quality, retarget, sample_world, with_clip
 from oslecs.transforms import quat_from_axis_angle, quat_to_matrix
 from tests.shared import asset
 from tests.test_jointmap import _rotated_skeleton
@@ -112,10 +112,13 @@ def test_identity_retarget_reproduces_the_clip(clip_name):
     shift = a - b  # grounding may only lift or lower the whole clip, by the soles' dip (~2 mm)
     np.testing.assert_allclose(shift[..., [0, 2]], 0, atol=1e-4)
     assert np.ptp(shift[..., 1]) < 1e-4 and abs(shift[0, 0, 1]) < 0.003
-    # With the feet planted the clip's own (planted) feet change by millimetres at most.
+    # Planting changes the clip only as far as its own planted feet slide (the procedural walk's,
+    # made in place, slide 4% of a leg against its moving ground); planted, they do not.
     planted = retarget(m, clip_name, m)
     c = sample_world(with_clip(m, planted), planted.name, times)[:, :, :3, 3]
-    assert np.abs(c - b).max() < 0.03 * 0.8
+    own, now = quality(m, clip_name, m, grounded), quality(m, clip_name, m, planted)
+    assert max(now["feet"]["slide"].values()) < 0.005
+    assert np.abs(c - b).max() <= 1.2 * max(own["feet"]["slide"].values()) * own["leg_length"] + 0.005
 
 
 def test_root_motion_scaled_by_hip_height_and_grounded():

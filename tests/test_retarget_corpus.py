@@ -26,6 +26,9 @@ LOCOMOTION = {"bvh/cmu_motionbuilder/walk.bvh", "bvh/cmu_reallusion_cc/002_01.bv
 #: feet must be held while the pelvis turns: the Platformer's hip joints are two of its legs
 #: apart, the Knight's 0.6 (a person's: 0.16-0.25). Both fall short of 0.95 on 005_02's pirouette.
 KNEE_R = {"gltf/quaternius/PlatformerCharacter.glb": 0.85, "gltf/quaternius/KnightCharacter.glb": 0.9}
+#: The Platformer's wide hips fold a planted leg deeply where the other foot is far (a turn in
+#: double support): its thigh then swings up to 95 degrees in a frame (131_01).
+FLIP_DEG = {"gltf/quaternius/PlatformerCharacter.glb": 100.0}
 #: Pairs the library rightly calls implausible, and what it names. 005_02 pirouettes (the pelvis
 #: turns 10 degrees a frame on both feet): hips two legs wide cannot turn so on planted feet
 #: unless the knees bend away from the source's.
@@ -73,7 +76,7 @@ def test_the_motion_is_plausible(src, dst):
         return
     assert not warned, warned  # a retarget of these files must not call itself implausible
     check_motion(source, clip, target, result, expected_roles(src), expected_roles(dst), locomotion=src in LOCOMOTION,
-                 knee_r=KNEE_R.get(dst, 0.95))
+                 knee_r=KNEE_R.get(dst, 0.95), flip_deg=FLIP_DEG.get(dst, 45.0))
 
 
 def test_the_corpus_needs_the_shared_files():

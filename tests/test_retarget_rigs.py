@@ -6,6 +6,7 @@ pose) and one whose feet are IK targets parented to the root, animated by a CMU 
 automatic map and with a map given by hand; judged by tests.motion from joint positions. Then
 warnings and --strict in the API, the CLI and scene files, and the side-by-side preview."""
 
+import re
 import warnings
 
 import numpy as np
@@ -183,10 +184,16 @@ def test_cli_print_map_shows_confidences(capsys):
     text = capsys.readouterr().out
     header = next(line for line in text.splitlines() if line.startswith("target"))
     assert "conf" in header
-    row = next(line for line in text.splitlines() if line.startswith("Skeleton_neck_joint_2"))
-    assert "Head" in row and "head" in row
-    conf = float(row.split()[3].rstrip("?"))  # "?": doubtful
-    assert 0.0 < conf <= 1.0
+    rows = {m.group(1): m.groups() for m in re.finditer(r"^(\S+) +(\S+) +(\S+) +([0-9.]+\??) ", text, re.M)}
+    assert rows["Skeleton_neck_joint_2"][1:3] == ("Head", "head")  # its head, by the structure
+    conf = {t: float(r[3].rstrip("?")) for t, r in rows.items()}
+    assert all(0.0 < c <= 1.0 for c in conf.values())
+    # a pair whose names agree with the structure is surer than one the structure alone found
+    assert conf["leg_joint_L_2"] > conf["Skeleton_neck_joint_2"]
+    flagged = {t for t, r in rows.items() if r[3].endswith("?")}
+    listed = next(line for line in text.splitlines() if line.startswith("doubtful pairs"))
+    assert flagged and flagged == set(listed.split(": ", 1)[1].split(", "))
+    assert all(conf[t] < 0.6 for t in flagged) and all(conf[t] >= 0.6 for t in conf.keys() - flagged)
 
 
 def test_preview_shows_the_skeleton_beside_the_character(tmp_path, monkeypatch):
