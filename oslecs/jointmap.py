@@ -237,6 +237,16 @@ def _hand_siblings(tsk, tp, role, eps):
             and np.linalg.norm(pos[k] - pos[j]) <= eps]
 
 
+def _mapped_above(parents, j, mapped, default=None):
+    """The nearest ancestor of joint ``j`` for which ``mapped`` holds, else ``default``."""
+    q = parents[j]
+    while q >= 0:
+        if mapped(q):
+            return q
+        q = parents[q]
+    return default
+
+
 def auto_map(source, target, overrides=None, *, source_clip: str | None = None) -> JointMap:
     """Map every joint of ``target`` to a joint of ``source`` or to none (see the module doc).
 
@@ -301,9 +311,11 @@ def auto_map(source, target, overrides=None, *, source_clip: str | None = None) 
         cands = [j for j in by_key.get(normalize_name(name).key, []) if j not in used]
         if not cands:
             continue
-        tpar = tsk.parents[tj]
-        want = src[tpar] if tpar >= 0 else -1
-        good = [j for j in cands if ssk.parents[j] == want]
+        above = _mapped_above(tsk.parents, tj, lambda q: src[q] >= 0)
+        want = -1 if above is None else src[above]
+        # the nearest mapped joints above agree: a joint either side may lie between (the
+        # metacarpals of a Perception Neuron hand, a twist bone) and keeps its rest
+        good = [j for j in cands if _mapped_above(ssk.parents, j, lambda q: q in used, default=-1) == want]
         if not good and (sp.ok and tp.ok):
             continue  # a name match whose parent disagrees with the mapped structure loses
         sj = (good or cands)[0]

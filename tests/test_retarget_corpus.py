@@ -4,10 +4,11 @@ judged by measures from joint positions alone (tests.motion, not oslecs.retarget
 import functools
 import warnings
 
+import numpy as np
 import pytest
 
 from oslecs.jointmap import auto_map
-from oslecs.retarget import retarget
+from oslecs.retarget import retarget, sample_world, with_clip
 from tests.motion import check_motion
 from tests.shared import asset
 from tests.test_profile import SHARED_ROLES, load_shared
@@ -77,6 +78,32 @@ def test_the_motion_is_plausible(src, dst):
     assert not warned, warned  # a retarget of these files must not call itself implausible
     check_motion(source, clip, target, result, expected_roles(src), expected_roles(dst), locomotion=src in LOCOMOTION,
                  knee_r=KNEE_R.get(dst, 0.95), flip_deg=FLIP_DEG.get(dst, 45.0))
+
+
+@pytest.mark.parametrize("dst", ["gltf/mixamo/Michelle.glb", "gltf/mixamo/Soldier.glb"])
+def test_fingers_of_the_same_name_follow_across_a_joint_the_target_lacks(dst):
+    """Perception Neuron hands have a joint between the hand and each finger (``RightInHandIndex``)
+    that Mixamo's lack: the fingers still pair by name, and curl as the source's (24 degrees at
+    the middle knuckle; the Mixamo rest poses' are straight)."""
+    source, clip, target, jm, result, _ = _retarget("bvh/perception_neuron/down_1Char00.bvh", dst)
+    times = np.unique(result.times)[::10]
+    ws = sample_world(source, clip, times)[:, :, :3, 3]
+    wt = sample_world(with_clip(target, result), result.name, times)[:, :, :3, 3]
+
+    def curl(w, sk, names):
+        a, b, c = (w[:, sk.index(n)] for n in names)
+        u, v = b - a, c - b
+        cos = np.einsum("fi,fi->f", u, v) / np.linalg.norm(u, axis=1) / np.linalg.norm(v, axis=1)
+        return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+    for side in ("Left", "Right"):
+        for finger in ("Index", "Middle", "Ring", "Pinky"):
+            names = [f"{side}Hand{finger}{k}" for k in (1, 2, 3)]
+            # (the Soldier's third joints deform nothing: unmapped, they follow the second)
+            assert [jm.pairs[f"mixamorig:{n}"] for n in names[:2]] == names[:2]
+            s = curl(ws, source.skeleton, names)
+            t = curl(wt, target.skeleton, [f"mixamorig:{n}" for n in names])
+            assert s.min() > 10 and np.abs(t - s).max() < 2.0, (names, s.min(), t.min())
 
 
 def test_the_corpus_needs_the_shared_files():
