@@ -66,7 +66,7 @@ Writing one
 
 ``examples/custom_effect.py`` is a complete, runnable example. The built-in library is
 :data:`BUILTIN_EFFECTS` (:mod:`oslecs.effects_library`): ``lean``, ``sway``, ``limp``,
-``look_at``, ``jitter``, ``proportions``.
+``look_at``, ``jitter``, ``proportions``, ``two_bone_ik``, ``aim_chain``.
 
 Per-character values
 --------------------
@@ -85,7 +85,7 @@ import inspect
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Callable, Mapping
+from typing import Callable
 
 import numpy as np
 from numba import njit
@@ -93,7 +93,7 @@ from numba import njit
 from .errors import ApiError
 from .random import draw_value, uniform01
 
-__all__ = ["BUILTIN_EFFECTS", "EFFECT_JIT", "EffectGroup", "EffectKind", "Option", "Param", "create_group",
+__all__ = ["EFFECT_JIT", "EffectGroup", "EffectKind", "Option", "Param", "create_group",
            "find_joints", "local_axes", "resolve_joints", "rest_frames", "role_joints", "rotate_local", "rotate_world",
            "subtree"]
 
@@ -506,17 +506,3 @@ def local_axes(skeleton, joints, axis) -> np.ndarray:
     if np.any(n == 0):
         raise ApiError("effect axis: must not be the zero vector")
     return a / n
-
-
-BUILTIN_EFFECTS: Mapping[str, EffectKind]  # declared only: given by __getattr__ below
-
-
-def __getattr__(name):
-    # BUILTIN_EFFECTS lives in the library, which imports the names above: fetched on first use,
-    # so that either module can be imported first (an import at the end made the library fail to
-    # import on its own: a circular import).
-    if name == "BUILTIN_EFFECTS":
-        from .effects_library import BUILTIN_EFFECTS
-
-        return BUILTIN_EFFECTS
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -77,7 +77,9 @@ def save_bvh(model: Model, clip, path, *, fps: float | None = None) -> Path:
     Frames are the clip's key times when they are evenly spaced, else ``fps`` (default 30)
     samples per second. Returns the path written.
     """
-    from .retarget import _key_times, sample_world, with_clip
+    from .model import with_clip
+    from .retarget import _key_times
+    from .table import sample_world
     from .retarget_math import _rotations
 
     clip = _check(model, clip, "save_bvh")

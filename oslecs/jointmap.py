@@ -25,10 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .body import ROLES, Profile, body_frame
 from .errors import ApiError
-from .joint_names import NameInfo, name_roles, normalize_name  # noqa: F401  (re-exported)
+from .joint_names import name_roles, normalize_name
 from .model import Model, Skeleton
-from .profile import ROLES, SIDES, Profile, body_frame, humanoid_profile, model_profile  # noqa: F401
+from .profile import model_profile
+from .table import sample_world
 
 #: Pairs with a confidence below this are flagged as doubtful.
 DOUBTFUL = 0.6
@@ -326,3 +328,46 @@ def auto_map(source, target, overrides=None, *, source_clip: str | None = None) 
     sp2, tp2 = consistent_profiles(sp, tp, src)
     jm = JointMap(ssk.names, tsk.names, src, tuple(reasons), sp2, tp2, conf)
     return jm.with_overrides(overrides, ssk, tsk)
+
+
+def prepare_map(source: Model, clip_name: str, target: Model, joint_map) -> JointMap:
+    """The map a retarget of ``source``'s ``clip_name`` onto ``target`` uses: ``joint_map`` checked
+    (a JointMap of these skeletons), completed (a dict of explicit pairs; every other joint
+    unmapped, the roles read from the pairs) or found (None: :func:`auto_map`)."""
+    if joint_map is None:
+        return auto_map(source, target, source_clip=clip_name)
+    if isinstance(joint_map, JointMap):
+        if joint_map.target_names != target.skeleton.names or joint_map.source_names != source.skeleton.names:
+            raise ApiError("joint_map was made for other skeletons (its joint names differ)")
+        return joint_map
+    if isinstance(joint_map, dict):
+        # Explicit pairs only; the roles (and so the body frames) follow from them.
+        base = auto_map(source, target, source_clip=clip_name)
+        cleared = {t: None for t in base.pairs}
+        cleared.update(joint_map)
+        return base.with_overrides(cleared, source.skeleton, target.skeleton)
+    raise ApiError(f"joint_map: expected a JointMap, a dict of target -> source joint names or None, "
+                   f"got {type(joint_map).__name__}")
+
+
+def reference_pose(source: Model, jm: JointMap) -> np.ndarray:
+    """``(J, 4, 4)`` world matrices of the source's reference pose (rest, or a clip's first frame)."""
+    sp = jm.source_profile
+    return sample_world(source, sp.reference_clip, [0.0])[0] if sp.reference_clip else source.skeleton.rest_world
+
+
+def axes_rotation(jm: JointMap, source_positions, target_positions) -> np.ndarray:
+    """``A (3, 3)``: turns the source's body frame onto the target's, both from the roles the map
+    pairs (identity when it pairs no hips)."""
+    pairs = jm.role_pairs()
+    if "hips" in pairs:
+        ft = body_frame(target_positions, {r: tj for r, (tj, _) in pairs.items()})
+        fs = body_frame(source_positions, {r: sj for r, (_, sj) in pairs.items()})
+    elif jm.source_profile.ok and jm.target_profile.ok:
+        ft = (jm.target_profile.up, jm.target_profile.forward, jm.target_profile.left)
+        fs = (jm.source_profile.up, jm.source_profile.forward, jm.source_profile.left)
+    else:
+        return np.eye(3)
+    mt = np.stack([ft[2], ft[0], ft[1]], axis=1)  # columns left, up, forward
+    ms = np.stack([fs[2], fs[0], fs[1]], axis=1)
+    return mt @ ms.T

@@ -73,7 +73,7 @@ class LayerControl:
         if isinstance(layer, bool) or not isinstance(layer, (int, np.integer)) or layer < 0:
             raise ApiError(f"{what}: layer must be a non-negative integer, got {layer!r}")
         if layer >= table.layers:
-            table._reserve(table.capacity, int(layer) + 1)
+            table.reserve(table.capacity, int(layer) + 1)
         return int(layer)
 
     def set_layer(self, ids, layer: int, *, clip=..., time=None, speed=None, weight=None, mode=None, blend=None,
@@ -242,7 +242,7 @@ class LayerControl:
             if layer != exclude and np.all(clips[:, layer] < 0):
                 return layer
         layer = table.layers
-        table._reserve(table.capacity, layer + 1)
+        table.reserve(table.capacity, layer + 1)
         return layer
 
     @staticmethod

@@ -7,12 +7,14 @@ are made read-only when the object is built.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Mapping
 
 import numpy as np
 
+from .errors import ApiError
 from .transforms import compose_trs, world_matrices
 
 #: Channel indices of a track: which part of a joint's local transform it animates.
@@ -486,3 +488,15 @@ class Model:
     def __repr__(self):
         return (f"Model({self.name!r}, joints={self.skeleton.num_joints}, vertices={self.mesh.num_vertices}, "
                 f"clips={list(self.clips)})")
+
+
+def with_clip(model: Model, clip: Clip) -> Model:
+    """``model`` with ``clip`` added (replacing a clip of the same name)."""
+    if not isinstance(model, Model) or not isinstance(clip, Clip):
+        raise ApiError("with_clip: expected an oslecs Model and a Clip")
+    if clip.num_joints != model.skeleton.num_joints:
+        raise ApiError(f"with_clip: clip {clip.name!r} has {clip.num_joints} joints, model {model.name!r} "
+                       f"{model.skeleton.num_joints}")
+    clips = dict(model.clips)
+    clips[clip.name] = clip
+    return dataclasses.replace(model, clips=clips)

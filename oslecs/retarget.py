@@ -69,34 +69,22 @@ effects like any clip.
 
 from __future__ import annotations
 
-import dataclasses
 import warnings
 
 import numpy as np
 
+from .body import SIDES, body_frame
 from .errors import ApiError
-from .jointmap import JointMap, auto_map
-from .model import ROTATION, TRANSLATION, Clip, Model
-from .profile import SIDES, body_frame
+from .jointmap import axes_rotation, prepare_map, reference_pose
+from .model import ROTATION, TRANSLATION, Clip, Model, with_clip  # noqa: F401  (with_clip: the usual next step)
 from .retarget_feet import FeetMixin
-from .retarget_math import (_continuous, _directions, _fit, _fk, _hips_local, _posable, _rotations, _spread, bone_end,
-                            leg_length)
+from .retarget_math import _continuous, _directions, _fit, _fk, _hips_local, _rotations, _spread, bone_end, leg_length
+from .table import sample_world
 from .transforms import matrix_to_quat, quat_to_matrix
 
 
 class RetargetWarning(UserWarning):
     """A retargeted clip looks implausible (see :func:`oslecs.retarget_quality.problems`)."""
-
-
-def sample_world(model: Model, clip: str, times) -> np.ndarray:
-    """``(F, J, 4, 4) float64`` world matrices of ``model`` playing ``clip`` at each time (seconds)."""
-    from .world import World
-
-    times = np.asarray(times, dtype=np.float64).reshape(-1)
-    world = World(layers=1)
-    posable = _posable(model)
-    world.spawn(posable, len(times), clip=clip, time=times, speed=0.0, mode="once")
-    return world.joint_world_matrices(posable).astype(np.float64)
 
 
 def _key_times(clip: Clip, fps) -> np.ndarray:
@@ -111,46 +99,6 @@ def _key_times(clip: Clip, fps) -> np.ndarray:
     times = np.unique(np.asarray(clip.times, dtype=np.float64))
     times = times[(times >= 0) & (times <= clip.duration * (1 + 1e-6) + 1e-6)]  # key times may be float32
     return times if len(times) else np.zeros(1)
-
-
-def _prepare_map(source: Model, clip_name: str, target: Model, joint_map) -> JointMap:
-    if joint_map is None:
-        return auto_map(source, target, source_clip=clip_name)
-    if isinstance(joint_map, JointMap):
-        if joint_map.target_names != target.skeleton.names or joint_map.source_names != source.skeleton.names:
-            raise ApiError("joint_map was made for other skeletons (its joint names differ)")
-        return joint_map
-    if isinstance(joint_map, dict):
-        # Explicit pairs only; the roles (and so the body frames) follow from them.
-        base = auto_map(source, target, source_clip=clip_name)
-        cleared = {t: None for t in base.pairs}
-        cleared.update(joint_map)
-        return base.with_overrides(cleared, source.skeleton, target.skeleton)
-    raise ApiError(f"joint_map: expected a JointMap, a dict of target -> source joint names or None, "
-                   f"got {type(joint_map).__name__}")
-
-
-def reference_pose(source: Model, jm: JointMap) -> np.ndarray:
-    """``(J, 4, 4)`` world matrices of the source's reference pose (rest, or a clip's first frame)."""
-    sp = jm.source_profile
-    return sample_world(source, sp.reference_clip, [0.0])[0] if sp.reference_clip else source.skeleton.rest_world
-
-
-def axes_rotation(jm: JointMap, source_positions, target_positions) -> np.ndarray:
-    """``A (3, 3)``: turns the source's body frame onto the target's, both from the roles the map
-    pairs (identity when it pairs no hips)."""
-    pairs = jm.role_pairs()
-    if "hips" in pairs:
-        ft = body_frame(target_positions, {r: tj for r, (tj, _) in pairs.items()})
-        fs = body_frame(source_positions, {r: sj for r, (_, sj) in pairs.items()})
-    elif jm.source_profile.ok and jm.target_profile.ok:
-        ft = (jm.target_profile.up, jm.target_profile.forward, jm.target_profile.left)
-        fs = (jm.source_profile.up, jm.source_profile.forward, jm.source_profile.left)
-    else:
-        return np.eye(3)
-    mt = np.stack([ft[2], ft[0], ft[1]], axis=1)  # columns left, up, forward
-    ms = np.stack([fs[2], fs[0], fs[1]], axis=1)
-    return mt @ ms.T
 
 
 def retarget(source: Model, clip_name: str, target: Model, joint_map=None, *, name: str | None = None,
@@ -190,7 +138,7 @@ def retarget(source: Model, clip_name: str, target: Model, joint_map=None, *, na
                        f"{', '.join(source.clips) or '(none)'}")
     if children not in ("fit", "average"):
         raise ApiError(f"children: expected 'fit' or 'average', got {children!r}")
-    jm = _prepare_map(source, clip_name, target, joint_map)
+    jm = prepare_map(source, clip_name, target, joint_map)
     if not (jm.source_of >= 0).any():
         raise ApiError(f"retarget: no joint of {target.name!r} is mapped to a joint of {source.name!r}")
     times = _key_times(clip, fps)
@@ -462,18 +410,6 @@ class _Job(FeetMixin):
         if not tracks:
             raise ApiError("retarget: nothing to animate")
         return Clip.from_tracks(label, self.tsk.num_joints, tracks, duration=duration, frame_count=len(self.times))
-
-
-def with_clip(model: Model, clip: Clip) -> Model:
-    """``model`` with ``clip`` added (replacing a clip of the same name)."""
-    if not isinstance(model, Model) or not isinstance(clip, Clip):
-        raise ApiError("with_clip: expected an oslecs Model and a Clip")
-    if clip.num_joints != model.skeleton.num_joints:
-        raise ApiError(f"with_clip: clip {clip.name!r} has {clip.num_joints} joints, model {model.name!r} "
-                       f"{model.skeleton.num_joints}")
-    clips = dict(model.clips)
-    clips[clip.name] = clip
-    return dataclasses.replace(model, clips=clips)
 
 
 def __getattr__(name):

@@ -8,9 +8,19 @@ import dataclasses
 
 import numpy as np
 
-from .profile import SIDES
-from .retarget_math import (_axis_rotation, _Feet, _hips_local, _lift_about, _posable, _rotations, _turn_to_height,
-                            bone_end, leg_length, sole_joints)
+from .body import SIDES
+from .retarget_math import (
+    _axis_rotation,
+    _Feet,
+    _hips_local,
+    _lift_about,
+    _rotations,
+    _turn_to_height,
+    bone_end,
+    leg_length,
+    sole_joints,
+)
+from .table import skeleton_only
 
 #: A swinging foot's ankle may dip this far (leg lengths) below a standing ankle's height before
 #: it is raised (raising it bends the knee away from the source's).
@@ -233,7 +243,7 @@ class FeetMixin:
         if self.fit_stance(pos, [roles for _, roles, _ in legs], locks):
             pos, locks = make_locks()
         self.lower_hips(pos, [roles for _, roles, _ in legs], locks)
-        model = _posable(self.target)
+        model = skeleton_only(self.target)
         clip = self.clip("_unplanted", float(self.times[-1]))
         model = dataclasses.replace(model, clips={clip.name: clip})
         world = World(layers=1)

@@ -2,21 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-from .model import Model, SkinnedMesh
-from .profile import SIDES
+from .body import SIDES
 from .transforms import matrix_to_quat, quat_to_matrix
-
-
-def _posable(model: Model) -> Model:
-    """``model`` with a one-vertex mesh: posing it skips skinning (joint matrices are the same)."""
-    mesh = SkinnedMesh(positions=np.zeros((1, 3)), normals=np.array([[0.0, 1.0, 0.0]]),
-                       influence_joints=np.zeros((1, 1)), influence_weights=np.ones((1, 1)),
-                       palette_joints=np.zeros(1), palette_inverse_bind=np.eye(4)[None])
-    return dataclasses.replace(model, mesh=mesh, metadata={})
 
 
 def _rotations(m: np.ndarray) -> np.ndarray:

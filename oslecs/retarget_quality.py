@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .body import SIDES
 from .footplant import contact_runs, foot_contacts, ground_velocity
-from .jointmap import JointMap
-from .model import Clip, Model
-from .profile import SIDES
-from .retarget import _prepare_map, axes_rotation, reference_pose, sample_world, with_clip
+from .jointmap import JointMap, axes_rotation, prepare_map, reference_pose
+from .model import Clip, Model, with_clip
 from .retarget_math import _rotations, leg_length, sole_joints
 from .rig import mesh_nodes
+from .table import sample_world
 
 #: Limits beyond which :func:`problems` reports (leg lengths, degrees, ratios).
 LIMITS = {
@@ -104,7 +104,7 @@ def quality(source: Model, clip_name: str, target: Model, retargeted: Clip, join
       ``names`` (the role joints' names, for messages); ``upright`` {``source``, ``target``}:
       whether each figure stands (:attr:`oslecs.profile.Profile.upright`; None: cannot tell).
     """
-    jm = joint_map if joint_map is not None else _prepare_map(source, clip_name, target, None)
+    jm = joint_map if joint_map is not None else prepare_map(source, clip_name, target, None)
     tsk, ssk = target.skeleton, source.skeleton
     pairs = jm.role_pairs()
     troles = {r: tj for r, (tj, _) in pairs.items()}

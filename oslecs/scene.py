@@ -369,7 +369,7 @@ def _load_model(path):
 
 
 def _check_group(scene, i, group, problems):
-    from .effects import BUILTIN_EFFECTS
+    from .effects_library import BUILTIN_EFFECTS
 
     known_effects = {**BUILTIN_EFFECTS, **scene.effect_kinds}
     model = scene.models.get(group["model"])

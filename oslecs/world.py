@@ -6,101 +6,13 @@ import math
 
 import numpy as np
 
-from systems.columns import Columns, column_specs
 from systems.pose_sharing import shared_count
-from systems.schedule import FRAME
 
 from .attachments import AttachmentControl
 from .errors import ApiError
 from .layers import LayerControl, per_instance
 from .model import Model
-from .runtime import ModelRuntime
-
-_MIN_CAPACITY = 16
-
-
-class Table:
-    """The rows of one model: ``columns[name][:count]`` are the live instances.
-
-    Attributes
-    ----------
-    model : Model
-    runtime : ModelRuntime
-    count : int
-        Number of live rows.
-    layers : int
-        Animation layers per row (grows on demand).
-    columns : systems.columns.Columns (a dict of str to ndarray)
-        Each column has the instance axis first and ``capacity`` rows.
-    entity : (capacity,) int64
-        Entity id of each row.
-    """
-
-    def __init__(self, model: Model, layers: int):
-        self.model = model
-        self.runtime = ModelRuntime(model)
-        self.count = 0
-        self.layers = layers
-        self.capacity = 0
-        self.columns = Columns()
-        self.entity = np.zeros(0, np.int64)
-        self.effects = []  # effect groups (oslecs.effects.EffectGroup), applied in this order
-        self.time = 0.0  # world time in seconds, as of the last step
-        self.reduced_rate = False  # some row may have update_every > 1 (systems.update_rate)
-        self.frame = 0  # frames scheduled so far (systems.update_rate)
-        self.due = None  # this frame's due rows, (count, rows), written by schedule_updates
-        self.pose_sharing = False  # some row may have share_step > 0 (systems.pose_sharing)
-        self.shared = None  # this frame's shared poses, written by share_poses
-        self._reserve(_MIN_CAPACITY)
-
-    def _specs(self, layers: int) -> dict:
-        rt = self.runtime
-        return column_specs(layers, rt.num_joints, rt.num_palette, rt.num_vertices)
-
-    def _allocate(self, capacity: int, layers: int) -> dict:
-        # np.zeros: pages of unused capacity stay uncommitted; only non-zero initial values are written
-        cols = Columns()
-        for name, (shape, dtype, fill) in self._specs(layers).items():
-            arr = cols[name] = np.zeros((capacity,) + shape, dtype=dtype)
-            if fill is None:
-                arr[:] = np.eye(4, dtype=dtype)
-            elif fill != 0:
-                arr[:] = fill
-        return cols
-
-    def reset(self, columns: dict, start: int, stop: int) -> None:
-        """Give rows ``start:stop`` of ``columns`` their initial values (in place, no allocation)."""
-        for name, (_, dtype, fill) in self._specs(columns["layer_clip"].shape[1]).items():
-            columns[name][start:stop] = np.eye(4, dtype=dtype) if fill is None else fill
-
-    def _reserve(self, capacity: int, layers: int | None = None) -> None:
-        layers = self.layers if layers is None else layers
-        if capacity <= self.capacity and layers == self.layers:
-            return
-        capacity = max(capacity, self.capacity)
-        new = self._allocate(capacity, layers)
-        n = self.count
-        for name, arr in self.columns.items():
-            if arr.ndim >= 2 and name.startswith("layer_") and layers != self.layers:
-                new[name][:n, : self.layers] = arr[:n]
-            else:
-                new[name][:n] = arr[:n]
-        entity = np.zeros(capacity, np.int64)
-        entity[:n] = self.entity[:n]
-        self.columns, self.entity, self.capacity, self.layers = new, entity, capacity, layers
-
-    def view(self, start: int, stop: int) -> "TableView":
-        """Rows ``start:stop`` as a table the stages can run on."""
-        return TableView(self.runtime, Columns({k: v[start:stop] for k, v in self.columns.items()}), stop - start,
-                         self.time)
-
-
-class TableView:
-    """A slice of a table's rows, with the same interface the stages read (no effects)."""
-
-    def __init__(self, runtime, columns, count, time):
-        self.runtime, self.columns, self.count, self.time = runtime, columns, count, time
-        self.effects = ()
+from .table import _MIN_CAPACITY, Table, run_frame
 
 
 class World(LayerControl, AttachmentControl):
@@ -191,26 +103,11 @@ class World(LayerControl, AttachmentControl):
         if count == 0:
             return ids
         self._next_id += count
-        start = table.count
-        stop = start + count
-        if stop > table.capacity:
-            table._reserve(max(stop, 2 * table.capacity))
-        c = table.columns
-        table.reset(c, start, stop)
-        c["layer_clip"][start:stop, 0] = clip_id
-        c["layer_time"][start:stop, 0] = times
-        c["layer_speed"][start:stop, 0] = speeds
-        c["layer_weight"][start:stop, 0] = weights
-        c["layer_weight_target"][start:stop, 0] = weights
-        c["layer_mode"][start:stop, 0] = mode_id
-        c["placement"][start:stop] = places
-        table.entity[start:stop] = ids
-        table.count = stop
-        table.due = table.shared = None
+        start, stop = table.append(ids, clip_id, times, speeds, weights, mode_id, places)
         self._grow_entities(self._next_id)
         self._entity_table[ids] = self._table_list.index(table)
         self._entity_row[ids] = np.arange(start, stop)
-        self._run_frame(table.view(start, stop), 0.0)
+        table.pose(start, stop)
         return ids
 
     def despawn(self, ids) -> None:
@@ -260,18 +157,13 @@ class World(LayerControl, AttachmentControl):
             table.time = self.time
             if table.count:
                 self._place_props(table)
-                self._run_frame(table, dt)
-
-    @staticmethod
-    def _run_frame(table, dt: float) -> None:
-        for _, stage in FRAME:
-            stage(table, dt)
+                run_frame(table, dt)
 
     # -- effects -----------------------------------------------------------------------------
     def effect_kinds(self) -> dict:
         """Effect kinds this world knows, by name: the built-in library and registered ones."""
         if self._effect_kinds is None:
-            from .effects import BUILTIN_EFFECTS
+            from .effects_library import BUILTIN_EFFECTS
 
             self._effect_kinds = dict(BUILTIN_EFFECTS)
         return self._effect_kinds

@@ -14,7 +14,8 @@ import pytest
 from numba import njit
 
 from oslecs import ApiError, World
-from oslecs.effects import (BUILTIN_EFFECTS, EffectKind, Option, Param, rotate_local, subtree)
+from oslecs.effects import EffectKind, Option, Param, rotate_local, subtree
+from oslecs.effects_library import BUILTIN_EFFECTS
 from oslecs.model import Model, Skeleton
 from oslecs.random import Choice, Normal, Uniform, uniform01
 from oslecs.transforms import compose_trs, quat_from_axis_angle, quat_multiply, quat_to_matrix
@@ -594,8 +595,8 @@ def test_the_library_is_documented():
 
 @pytest.mark.parametrize("module", ["oslecs.effects_library", "oslecs.effects"])
 def test_either_effect_module_imports_first(module):
-    """In a fresh interpreter (importing the library first once failed: a circular import)."""
-    code = f"import {module}\nfrom oslecs.effects import BUILTIN_EFFECTS\nassert 'lean' in BUILTIN_EFFECTS"
+    """In a fresh interpreter (importing the library first once failed: the two imported each other)."""
+    code = f"import {module}\nfrom oslecs.effects_library import BUILTIN_EFFECTS\nassert 'lean' in BUILTIN_EFFECTS"
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, check=False,
                          cwd=Path(__file__).resolve().parents[1])
     assert run.returncode == 0, run.stderr

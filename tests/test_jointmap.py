@@ -5,7 +5,9 @@ import pytest
 
 import oslecs
 from oslecs import ApiError, Skeleton
-from oslecs.jointmap import auto_map, humanoid_profile, model_profile, name_roles, normalize_name
+from oslecs.joint_names import name_roles, normalize_name
+from oslecs.jointmap import auto_map
+from oslecs.profile import humanoid_profile, model_profile
 from oslecs.transforms import matrix_to_quat, quat_from_axis_angle, quat_to_matrix
 from tests.shared import asset
 

@@ -26,7 +26,7 @@ import systems.sampling
 import systems.skinning
 import systems.update_rate
 from oslecs import World
-from oslecs.effects import BUILTIN_EFFECTS
+from oslecs.effects_library import BUILTIN_EFFECTS
 from tests.synth import random_model
 
 MODULES = (systems.update_rate, systems.clock, systems.pose_sharing, systems.sampling, systems.blending,
