@@ -1,6 +1,6 @@
 """Measurement prototype: the frame as one parallel region against the frame as stages.
 
-``python benchmarks/bench_fused_frame.py [--workloads cesium fox] [--sizes 100 1000 10000]``
+``python -m benchmarks.bench_fused_frame [--workloads cesium fox] [--sizes 100 1000 10000]`` (from the checkout)
 
 Not part of the library. It asks what a crowd of 100 would gain if the frame were not a sequence of
 stages (systems/, each a parallel region of its own, with its Python side and numba's dispatch) but
@@ -32,13 +32,12 @@ from pathlib import Path
 import numpy as np
 from numba import njit, prange
 
-from oslecs.bench import _frame, _measure
-from oslecs.bench_workloads import build_world, workloads
+from benchmarks.harness import _measure, world_frame
+from benchmarks.workloads import build_world, workloads
 from oslecs.errors import ApiError
 from systems import blending, clock, local_to_model, sampling, skinning
 from systems._quat import JIT
 from systems.columns import live
-from systems.schedule import FRAME
 
 _SERIAL = {k: v for k, v in JIT.items() if k != "cache"}  # not cached: numba would hand back the parallel entry
 _sample = njit(**_SERIAL)(sampling._sample.py_func)
@@ -107,10 +106,10 @@ def fused_stages(plans: dict) -> tuple:
 def check(workload, n: int = 37, frames: int = 3) -> dict:
     """Max |stages - fused| of the compared columns after ``frames`` frames of ``n`` characters."""
     staged, (world, tables) = build_world(workload, n), build_world(workload, n)
-    stages = fused_stages({})
+    world.stages = fused_stages({})
     for _ in range(frames):
         staged[0].step(1 / 30)
-        _frame(world, tables, 1 / 30, stages, {"fused": 0.0})
+        world.step(1 / 30)
     return {col: max(float(np.abs(a.columns[col][: a.count] - b.columns[col][: b.count]).max())
                      for a, b in zip(staged[1], tables) if a.count)
             for col in ("vertices", "normals", "model_matrices", "layer_sample_time")}
@@ -118,12 +117,14 @@ def check(workload, n: int = 37, frames: int = 3) -> dict:
 
 def measure(workload, sizes, rounds: int, dt: float = 1 / 30) -> dict:
     """Median us per character and spread of the stages, of the five of them the fused frame runs
-    (the sum of their medians) and of the fused frame, timed by the harness (``oslecs.bench._measure``:
+    (the sum of their medians) and of the fused frame, timed by the harness (``benchmarks.harness._measure``:
     every size's frames interleaved, each timed one after at least 5 ms of untimed ones)."""
     builds = []
     for n in sizes:
-        builds.append((f"{n}:stages", *build_world(workload, n), FRAME))
-        builds.append((f"{n}:fused", *build_world(workload, n), fused_stages({})))
+        builds.append((f"{n}:stages", *world_frame(build_world(workload, n)[0])))
+        fused, _ = build_world(workload, n)
+        fused.stages = fused_stages({})
+        builds.append((f"{n}:fused", *world_frame(fused)))
     timed = _measure(builds, rounds, 1, dt)
     totals = {"stages": {}, "stages_core": {}, "fused": {}}
     for n in sizes:

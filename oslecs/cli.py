@@ -1,10 +1,12 @@
-"""The ``oslecs`` command line: ``info`` now; ``run``, ``validate`` and ``bench`` build on it."""
+"""The ``oslecs`` command line: ``run``, ``validate``, ``info``, ``retarget`` and ``bench``."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
+from pathlib import Path
 
 from .errors import OslecsError
 
@@ -170,10 +172,23 @@ def describe(model, joints: bool = True) -> str:
     return "\n".join(lines)
 
 
-def _bench(args) -> int:
-    from .bench import run_from_args
+def _harness():
+    """The benchmark harness (``benchmarks/harness.py``) of the source checkout this oslecs runs
+    from, or None: it is not installed with the package."""
+    root = Path(__file__).resolve().parents[1]
+    if not (root / "benchmarks" / "harness.py").is_file():
+        return None
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    return importlib.import_module("benchmarks.harness")
 
-    return run_from_args(args)
+
+def _bench(args) -> int:
+    harness = _harness()
+    if harness is None:
+        raise OslecsError("bench runs the benchmark harness of a source checkout (benchmarks/ beside oslecs/), "
+                          "which an installed package does not include")
+    return harness.run_from_args(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -207,9 +222,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run the benchmark harness: median time per stage per frame after warm-up, "
                                    "for each crowd size; prints a table and writes JSON, Markdown tables and a plot.",
                        epilog=EXAMPLES["bench"], formatter_class=argparse.RawDescriptionHelpFormatter)
-    from .bench import add_arguments
-
-    add_arguments(p)
+    harness = _harness()
+    if harness is not None:
+        harness.add_arguments(p)
     p.set_defaults(func=_bench)
     p = sub.add_parser("retarget", help="retarget a clip from one skeleton onto another",
                        description="Retarget a clip of SOURCE onto the skeleton of TARGET (a model file, or "

@@ -4,6 +4,7 @@ at given clip times through that same frame (:func:`sample_world`)."""
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 
@@ -129,10 +130,18 @@ class TableView:
         self.effects = ()
 
 
-def run_frame(table, dt: float) -> None:
-    """Every stage of :data:`systems.schedule.FRAME`, in order, over ``table``."""
-    for _, stage in FRAME:
+def run_frame(table, dt: float, stages=FRAME, timings: dict | None = None) -> None:
+    """Every stage of ``stages`` (the frame, :data:`systems.schedule.FRAME`), in order, over
+    ``table``; with ``timings``, each stage's seconds are added to ``timings[name]``."""
+    if timings is None:
+        for _, stage in stages:
+            stage(table, dt)
+        return
+    clock = time.perf_counter
+    for name, stage in stages:
+        start = clock()
         stage(table, dt)
+        timings[name] = timings.get(name, 0.0) + (clock() - start)
 
 
 def skeleton_only(model: Model) -> Model:

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
 from systems.pose_sharing import shared_count
+from systems.schedule import FRAME
 
 from .attachments import AttachmentControl
 from .errors import ApiError
@@ -42,6 +44,9 @@ class World(LayerControl, AttachmentControl):
         self._effect_kinds = None  # name -> EffectKind, the built-in ones first (created on first use)
         self._attachments = {}  # (id(parent model), id(prop model)) -> AttachmentGroup
         self.time = 0.0
+        #: The stages :meth:`step` runs over each table, in order: ``(name, stage)`` pairs
+        #: (:data:`systems.schedule.FRAME`; a benchmark may time a variant of one stage).
+        self.stages = FRAME
 
     # -- tables ------------------------------------------------------------------------------
     @property
@@ -140,11 +145,13 @@ class World(LayerControl, AttachmentControl):
         self._prune_attachments()
 
     # -- the frame ---------------------------------------------------------------------------
-    def step(self, dt: float) -> None:
+    def step(self, dt: float, *, timings: dict | None = None) -> None:
         """Run one frame of the whole schedule (:data:`systems.schedule.FRAME`) for every character.
 
         Tables run one after another, parents before the props they carry; an attached prop is
         placed at its parent's joint (after the parent's post-effects) just before its table runs.
+        ``timings`` (a dict) receives the frame's seconds per stage, summed over tables, added to
+        ``timings[name]`` (``"place_props"`` for placing attached props): the benchmark's hook.
         """
         try:
             dt = float(dt)
@@ -156,8 +163,13 @@ class World(LayerControl, AttachmentControl):
         for table in self._frame_order():
             table.time = self.time
             if table.count:
-                self._place_props(table)
-                run_frame(table, dt)
+                if timings is None or not self._attachments:
+                    self._place_props(table)
+                else:
+                    start = time.perf_counter()
+                    self._place_props(table)
+                    timings["place_props"] = timings.get("place_props", 0.0) + (time.perf_counter() - start)
+                run_frame(table, dt, self.stages, timings)
 
     # -- effects -----------------------------------------------------------------------------
     def effect_kinds(self) -> dict:

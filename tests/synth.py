@@ -94,7 +94,7 @@ def same_outputs(world_a, world_b, model, rows=slice(None)) -> bool:
 def ozz_pair(n, seed=0):
     """``(world_a, world_b, model)``: two identical worlds of the benchmark's ozz-like crowd, smaller
     (19 joints, 90 vertices): two clips blended, a pre- and a post-effect."""
-    from oslecs.bench_workloads import Group, Workload, build_world, ozz_like_model
+    from benchmarks.workloads import Group, Workload, build_world, ozz_like_model
 
     small = Workload("ozz", "", [Group(ozz_like_model(seed, joints=19, vertices=90), ("walk", "run"), effects=True)])
     (wa, (ta,)), (wb, _) = build_world(small, n, seed), build_world(small, n, seed)

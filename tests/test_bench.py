@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from oslecs.bench import bench, bench_pipeline, format_table, stream
-from oslecs.bench_reference import NaivePipeline
-from oslecs.bench_workloads import Group, Workload, build_world, ozz_like_model, split, workloads
+from benchmarks.harness import bench, bench_pipeline, format_table
+from benchmarks.machine import stream
+from benchmarks.reference import NaivePipeline
+from benchmarks.workloads import Group, Workload, build_world, ozz_like_model, split, workloads
 from oslecs.cli import main
 from tests.shared import asset
 from tests.synth import random_model
@@ -41,7 +42,7 @@ def test_bench_pipeline_report_shape():
     assert set(shared["stages_ms"]) == STAGES and shared["over_full_rate"] > 0
     assert shared["characters"] == 5 and 1 <= shared["poses"] <= 5 and "pose_sharing" not in w["results"][0]
     assert "shared ms (x)" in format_table(report)
-    from oslecs.bench_report import markdown
+    from benchmarks.report import markdown
 
     md = markdown(report)
     assert "### pose sharing" in md and "### reduced update rates" in md and "### targets" in md
@@ -50,7 +51,7 @@ def test_bench_pipeline_report_shape():
 
 
 def test_paired_ratio_is_the_median_of_frame_by_frame_ratios():
-    from oslecs.bench import paired_ratio
+    from benchmarks.harness import paired_ratio
 
     # the machine twice as slow in the last two rounds: every round's ratio is 2
     assert paired_ratio([2, 2, 2, 8, 8], [1, 1, 1, 4, 4]) == 2.0
@@ -63,20 +64,19 @@ def test_each_timed_frame_follows_settling_frames_of_its_own_build():
     them, with no other build's frame in between; only the timed frames are counted."""
     import time
 
-    from oslecs.bench import _Clock, _FillTable, _measure
+    from benchmarks.harness import _measure, timed_call
 
     log = []
 
     def stage(label, ms):
-        def run(table, dt):
+        def run():
             log.append((label, time.perf_counter()))
             end = time.perf_counter() + ms / 1e3
             while time.perf_counter() < end:
                 pass
         return run
 
-    builds = [(label, _Clock(), [_FillTable()], (("work", stage(label, ms)),)) for label, ms in (("fast", 0.2),
-                                                                                                ("slow", 3.0))]
+    builds = [(label, *timed_call("work", stage(label, ms))) for label, ms in (("fast", 0.2), ("slow", 3.0))]
     timed = _measure(builds, frames=3, warmup=1, dt=0.1, settle_ms=2.0)
     assert all(len(timed[label]["frames_ms"]) == 3 for label in ("fast", "slow"))
     turns = []  # consecutive frames of one build
@@ -93,7 +93,7 @@ def test_each_timed_frame_follows_settling_frames_of_its_own_build():
 
 
 def test_steal_fraction():
-    from oslecs.bench import _cpu_times, steal_fraction
+    from benchmarks.machine import _cpu_times, steal_fraction
 
     assert steal_fraction((10, 1000), (60, 2000)) == 0.05
     assert steal_fraction(None, (1, 2)) is None and steal_fraction((5, 100), (5, 100)) is None
@@ -102,7 +102,7 @@ def test_steal_fraction():
 
 
 def test_reduced_rate_builds_pose_the_expected_share():
-    from oslecs.bench import _reduce_rates
+    from benchmarks.harness import _reduce_rates
 
     world, tables = build_world(Workload("ozz", "", [Group(ozz_like_model(0, joints=19, vertices=30), ("walk",))]), 400)
     _reduce_rates(world, tables)
@@ -149,7 +149,7 @@ def test_naive_pipeline_matches_the_kernels_over_frames():
 @pytest.mark.parametrize("length", [0, 5, 16, 1000])
 @pytest.mark.parametrize("offset", [0, 1, 3, 15])
 def test_streaming_fill_writes_every_element_and_nothing_else(length, offset):
-    from oslecs.bench import _fill_streaming
+    from benchmarks.machine import _fill_streaming
 
     raw = np.zeros(length + 64, np.float32)
     _fill_streaming(raw[offset: offset + length], np.float32(7.0))

@@ -500,7 +500,8 @@ def test_a_user_kind_with_a_vector_parameter_and_options():
 def test_propagation_benchmark_runs_and_partial_equals_full(tmp_path, capsys):
     import json
 
-    from oslecs.bench import bench_propagation, format_propagation, humanoid_skeleton
+    from benchmarks.propagation import bench_propagation, format_propagation
+    from benchmarks.workloads import humanoid_skeleton
     from oslecs.cli import main
 
     assert [humanoid_skeleton(j).num_joints for j in (19, 31, 100)] == [19, 31, 100]

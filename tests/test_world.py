@@ -99,3 +99,26 @@ def test_set_skinning_freezes_the_mesh_of_skipped_characters():
     np.testing.assert_allclose(world.vertices(model)[1], reference.vertices(model)[0], atol=1e-5)
     with pytest.raises(ApiError):
         world.set_skinning([99], True)
+
+
+def test_step_with_timings_times_every_stage_and_changes_nothing():
+    """The benchmark's hook: each stage's seconds, summed over tables; the frame's results as untimed."""
+    from oslecs.props import box
+
+    model, other, prop = random_model(seed=3), random_model(seed=4), box((0.1, 0.1, 0.1))
+    worlds = []
+    for _ in range(2):
+        w = World()
+        ids = w.spawn(model, 5, clip=next(iter(model.clips)), time=np.linspace(0, 1, 5))
+        w.spawn(other, 2)
+        w.attach(w.spawn(prop, 1), ids[0], model.skeleton.names[-1])
+        worlds.append(w)
+    timings = {}
+    for _ in range(3):
+        worlds[0].step(1 / 30, timings=timings)
+        worlds[1].step(1 / 30)
+    assert set(timings) == {name for name, _ in worlds[0].stages} | {"place_props"}
+    assert all(v >= 0 for v in timings.values()) and sum(timings.values()) > 0
+    for m in worlds[0].models:
+        np.testing.assert_array_equal(worlds[0].vertices(m), worlds[1].vertices(m))
+        np.testing.assert_array_equal(worlds[0].joint_world_matrices(m), worlds[1].joint_world_matrices(m))

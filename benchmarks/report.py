@@ -1,6 +1,6 @@
 """The benchmark report as Markdown: the tables of ``benchmarks/RESULTS.md``, from one run's JSON.
 
-``oslecs bench`` writes it beside the JSON (``pipeline.md``); ``python -m oslecs.bench_report
+``oslecs bench`` writes it beside the JSON (``pipeline.md``); ``python -m benchmarks.report
 FILE.json`` prints it again from a saved report.
 """
 

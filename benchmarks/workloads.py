@@ -15,7 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ApiError
+from oslecs.errors import ApiError
+from oslecs.formats import load
+from oslecs.model import ROTATION, TRANSLATION, Clip, Model, Primitive, Skeleton, SkinnedMesh
+from oslecs.random import Uniform
+from oslecs.transforms import quat_from_axis_angle
+from oslecs.world import World
 
 OZZ_JOINTS = 67
 OZZ_VERTICES = 3934
@@ -56,8 +61,6 @@ def _asset(rel: str):
     root = asset_root()
     if root is None or not (root / rel).is_file():
         return None
-    from .formats import load
-
     return load(root / rel)
 
 
@@ -65,9 +68,6 @@ def ozz_like_model(seed: int = 0, joints: int = OZZ_JOINTS, vertices: int = OZZ_
                    influences: int = OZZ_INFLUENCES):
     """A humanoid of ``joints`` joints, ``vertices`` vertices around its bones, ``influences``
     nonzero weights per vertex (its own joint, its parent, and random others), two clips."""
-    from .bench import humanoid_skeleton
-    from .model import ROTATION, TRANSLATION, Clip, Model, Primitive, SkinnedMesh
-    from .transforms import quat_from_axis_angle
 
     rng = np.random.default_rng(seed)
     sk = humanoid_skeleton(joints)
@@ -178,8 +178,6 @@ def split(n: int, groups) -> list:
 
 def build_world(workload: Workload, n: int, seed: int = 0):
     """``(world, tables)``: ``n`` characters of the workload, random but deterministic in ``seed``."""
-    from .random import Uniform
-    from .world import World
 
     rng = np.random.default_rng(seed)
     world = World(layers=2)
@@ -200,3 +198,58 @@ def build_world(workload: Workload, n: int, seed: int = 0):
             world.add_effect(ids, "look_at", seed=seed + 2, limit=45.0,
                              target=(Uniform(-3, 3), 1.6, Uniform(2, 6)))
     return world, tables
+
+
+_CORE = (  # name, parent, offset (metres, +Y up, +Z forward): 19 joints
+    ("Hips", None, (0, 1.0, 0)), ("Spine", "Hips", (0, 0.12, 0)), ("Chest", "Spine", (0, 0.25, 0)),
+    ("Neck", "Chest", (0, 0.22, 0)), ("Head", "Neck", (0, 0.1, 0)),
+    ("LeftShoulder", "Chest", (0.05, 0.18, 0)), ("LeftArm", "LeftShoulder", (0.12, 0, 0)),
+    ("LeftForeArm", "LeftArm", (0.28, 0, 0)), ("LeftHand", "LeftForeArm", (0.25, 0, 0)),
+    ("RightShoulder", "Chest", (-0.05, 0.18, 0)), ("RightArm", "RightShoulder", (-0.12, 0, 0)),
+    ("RightForeArm", "RightArm", (-0.28, 0, 0)), ("RightHand", "RightForeArm", (-0.25, 0, 0)),
+    ("LeftUpLeg", "Hips", (0.1, -0.05, 0)), ("LeftLeg", "LeftUpLeg", (0, -0.45, 0)),
+    ("LeftFoot", "LeftLeg", (0, -0.42, 0)), ("RightUpLeg", "Hips", (-0.1, -0.05, 0)),
+    ("RightLeg", "RightUpLeg", (0, -0.45, 0)), ("RightFoot", "RightLeg", (0, -0.42, 0)),
+)
+
+
+def humanoid_skeleton(joints: int):
+    """A humanoid-shaped skeleton of ``joints >= 19`` joints: the 19-joint body, then three-segment
+    fingers on alternate hands (up to ten), then single face joints on the head."""
+    if joints < len(_CORE):
+        raise ApiError(f"bench: a humanoid skeleton needs at least {len(_CORE)} joints, got {joints}")
+    names = [c[0] for c in _CORE]
+    parents = [-1 if c[1] is None else names.index(c[1]) for c in _CORE]
+    offsets = [c[2] for c in _CORE]
+    finger = 0
+    while len(names) < joints and finger < 10:
+        side = "Left" if finger % 2 == 0 else "Right"
+        sign = 1 if side == "Left" else -1
+        parent = names.index(f"{side}Hand")
+        for seg in range(3):
+            if len(names) == joints:
+                break
+            names.append(f"{side}Finger{finger // 2}_{seg}")
+            parents.append(parent)
+            offsets.append((sign * (0.08 if seg == 0 else 0.03), 0, 0.02 * (finger // 2 - 2) if seg == 0 else 0))
+            parent = len(names) - 1
+        finger += 1
+    head = names.index("Head")
+    while len(names) < joints:
+        k = len(names)
+        names.append(f"Face{k}")
+        parents.append(head)
+        offsets.append((0.01 * (k % 7 - 3), 0.05 + 0.01 * (k % 5), 0.08))
+    j = len(names)
+    return Skeleton(names, parents, offsets, np.tile([0.0, 0, 0, 1], (j, 1)), np.ones((j, 3)))
+
+
+def swaying_clip(num_joints: int, rng):
+    """A one-second clip "sway" turning every joint back and forth about a random axis."""
+    tracks = {}
+    times = np.linspace(0.0, 1.0, 5)
+    for j in range(num_joints):
+        axis = rng.normal(size=3)
+        q = quat_from_axis_angle(axis / np.linalg.norm(axis), 0.3 * np.sin(2 * np.pi * times + rng.uniform(0, 6)))
+        tracks[(j, ROTATION)] = (times, q, "LINEAR")
+    return Clip.from_tracks("sway", num_joints, tracks)
