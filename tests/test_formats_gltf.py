@@ -6,6 +6,8 @@ import base64
 import json
 import math
 import struct
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -708,3 +710,22 @@ def test_nodes_named_like_bones_do_not_shadow_the_bones():
         assert sk.index(name) in bones  # the name finds the skin joint
     renamed = [n for n in sk.names if "@node" in n]
     assert len(renamed) == 8 and all(sk.index(n) not in bones for n in renamed)
+
+
+def test_optional_libraries_are_imported_only_when_asked_for():
+    """``pip install oslecs`` has no pygltflib or matplotlib: loading and animating need neither."""
+    path = asset("gltf/khronos/CesiumMan.glb")
+    code = ("import sys, oslecs; m = oslecs.load(sys.argv[1]); w = oslecs.World();"
+            " w.spawn(m, 2, clip=next(iter(m.clips))); w.step(0.1);"
+            " bad = [k for k in sys.modules if k.split('.')[0] in ('pygltflib', 'matplotlib')];"
+            " print(bad); sys.exit(1 if bad else 0)")
+    done = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=600,
+                          check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_the_pygltflib_reader_without_pygltflib_says_how_to_get_it(monkeypatch):
+    path = asset("gltf/khronos/CesiumMan.glb")
+    monkeypatch.setitem(sys.modules, "pygltflib", None)  # as if not installed: importing it fails
+    with pytest.raises(oslecs.ApiError, match=r'pip install "oslecs\[pygltflib\]"'):
+        oslecs.load(path, reader="pygltflib")

@@ -141,7 +141,10 @@ def _read_document(path: Path, reader: str = "json"):
     if not isinstance(version, str) or not version.startswith("2."):
         raise FormatError(path, f"glTF version {version!r}; only glTF 2.x is supported", where="asset.version")
     if reader == "pygltflib":
-        from pygltflib import GLTF2
+        try:
+            from pygltflib import GLTF2
+        except ImportError:
+            raise ApiError('reader="pygltflib" needs pygltflib: pip install "oslecs[pygltflib]"') from None
 
         try:
             with warnings.catch_warnings():
@@ -600,7 +603,7 @@ def load(path, **options) -> Model:
         skeleton, node_of_joint, joint_of_node, palettes = _build_skeleton(path, doc, acc)
         mesh, sources = _build_mesh(path, doc, acc, joint_of_node, palettes)
         clips = _build_clips(path, doc, acc, joint_of_node)
-    except FormatError:
+    except (FormatError, ApiError):
         raise
     except (TypeError, AttributeError, KeyError, IndexError, ValueError, OverflowError) as e:
         # A member of the wrong JSON type somewhere the checks above do not look.
