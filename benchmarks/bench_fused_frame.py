@@ -38,6 +38,7 @@ from oslecs.errors import ApiError
 from systems import blending, clock, local_to_model, sampling, skinning
 from systems._quat import JIT
 from systems.columns import live
+from systems.schedule import Stage
 
 _SERIAL = {k: v for k, v in JIT.items() if k != "cache"}  # not cached: numba would hand back the parallel entry
 _sample = njit(**_SERIAL)(sampling._sample.py_func)
@@ -91,7 +92,7 @@ def _arguments(table) -> tuple:
 
 
 def fused_stages(plans: dict) -> tuple:
-    """The fused frame as the harness's ``(name, stage)`` pairs: one stage that runs a table's
+    """The fused frame as a world's stages: one stage that runs a table's
     frame as one parallel region (``plans``: the kernel's arguments, by table, made on first use)."""
     def fused(table, dt):
         plan = plans.get(id(table))
@@ -100,7 +101,7 @@ def fused_stages(plans: dict) -> tuple:
         head, rest = plan
         _frame_kernel(*head, dt, *rest)
 
-    return (("fused", fused),)
+    return (Stage("fused", fused, "fused"),)
 
 
 def check(workload, n: int = 37, frames: int = 3) -> dict:

@@ -21,6 +21,7 @@ ratio of their timed frames in that round. Writes JSON, Markdown tables and a sc
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -90,7 +91,7 @@ def world_frame(world, before=None):
             before(world, dt)
         world.step(dt, timings=timings)
 
-    return frame, [name for name, _ in world.stages]
+    return frame, [s.name for s in world.stages]
 
 
 def timed_call(name, run):
@@ -215,9 +216,8 @@ def bench_workload(workload, sizes, *, frames=20, warmup=3, dt=1 / 30, seed=0, b
         if n <= before_max:
             w2, t2 = build_world(workload, n, seed)
             bufs = {id(t): np.zeros((max(t.count, 1), t.runtime.num_palette, 3, 4), np.float32) for t in t2}
-            w2.stages = tuple((name, stage) if name != "skin_meshes" else
-                              (name, lambda table, dt=0.0, bufs=bufs: skin_before(table, bufs[id(table)]))
-                              for name, stage in FRAME)
+            w2.stages = tuple(s if s.name != "skin_meshes" else dataclasses.replace(
+                s, run=lambda table, dt=0.0, bufs=bufs: skin_before(table, bufs[id(table)])) for s in FRAME)
             builds.append((f"{n}:before", *world_frame(w2)))
         if 1 <= n <= reduced_max:
             for label, before in (("reduced", None), ("reduced_walking", _walk)):
@@ -385,8 +385,8 @@ def format_table(report: dict) -> str:
     lines = []
     for w in report["workloads"]:
         stage_names = list(w["results"][0]["stages_ms"]) if w["results"] else []
-        short = [s.replace("apply_", "").replace("_effects", "").replace("_clips", "").replace("_layers", "")
-                 .replace("advance_", "").replace("_meshes", "") for s in stage_names]
+        labels = {s.name: s.label for s in FRAME}
+        short = [labels.get(s, s) for s in stage_names]
         head = ["N"] + short + ["total ms", "us/char", "Mvert/s", "before ms", "speedup", "naive x", "reduced ms (x)",
                                 "walking ms (x)", "shared ms (x)"]
         rows = [head]

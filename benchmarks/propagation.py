@@ -34,7 +34,7 @@ def bench_propagation(joint_counts=PROPAGATION_JOINTS, *, characters=1000, frame
     from dataclasses import replace
 
     rng = np.random.default_rng(seed)
-    before_post = [stage for name, stage in FRAME if name not in ("apply_post_effects", "skin_meshes")]
+    before_post = [s.run for s in FRAME if s.name not in ("apply_post_effects", "skin_meshes")]
     rows = []
     for nj in joint_counts:
         sk = humanoid_skeleton(nj)

@@ -9,9 +9,9 @@ from __future__ import annotations
 import json
 import sys
 
-_STAGES = (("schedule_updates", "sched"), ("advance_clocks", "clocks"), ("sample_clips", "sample"),
-           ("blend_layers", "blend"), ("apply_pre_effects", "pre"), ("local_to_model", "FK"),
-           ("apply_post_effects", "post"), ("move_held_poses", "held"), ("skin_meshes", "skin"))
+from systems.schedule import FRAME
+
+_STAGES = tuple((s.name, s.label) for s in FRAME)
 
 
 def _f(v, digits=3):

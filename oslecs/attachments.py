@@ -25,13 +25,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from systems.schedule import FRAME
+from systems.schedule import REPOSE
 
 from .errors import ApiError
 from .masks import _joint_index
 
 #: The stages a placement change affects: forward kinematics onwards (the local pose stays valid).
-REPOSE = FRAME[[name for name, _ in FRAME].index("local_to_model"):]
 
 
 class AttachmentGroup:
@@ -218,8 +217,8 @@ class AttachmentControl:
             if table.count:
                 self._place_props(table)
                 table.due = None  # between frames: every row, the held ones with their held local pose
-                for _, stage in REPOSE:
-                    stage(table, 0.0)
+                for stage in REPOSE:
+                    stage.run(table, 0.0)
 
     # -- structure ---------------------------------------------------------------------------
     def _attach_ids(self, ids, what, unique):

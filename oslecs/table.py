@@ -51,6 +51,7 @@ class Table:
         self.due = None  # this frame's due rows, (count, rows), written by schedule_updates
         self.pose_sharing = False  # some row may have share_step > 0 (systems.pose_sharing)
         self.shared = None  # this frame's shared poses, written by share_poses
+        self.skin_due = None  # held rows moved this frame (systems.update_rate.move_held_poses)
         self.reserve(_MIN_CAPACITY)
 
     def _specs(self, layers: int) -> dict:
@@ -128,20 +129,24 @@ class TableView:
     def __init__(self, runtime, columns, count, time):
         self.runtime, self.columns, self.count, self.time = runtime, columns, count, time
         self.effects = ()
+        self.reduced_rate = self.pose_sharing = False
+        self.frame = 0
+        self.due = self.shared = self.skin_due = None
+        self.entity = None
 
 
 def run_frame(table, dt: float, stages=FRAME, timings: dict | None = None) -> None:
     """Every stage of ``stages`` (the frame, :data:`systems.schedule.FRAME`), in order, over
     ``table``; with ``timings``, each stage's seconds are added to ``timings[name]``."""
     if timings is None:
-        for _, stage in stages:
-            stage(table, dt)
+        for stage in stages:
+            stage.run(table, dt)
         return
     clock = time.perf_counter
-    for name, stage in stages:
+    for stage in stages:
         start = clock()
-        stage(table, dt)
-        timings[name] = timings.get(name, 0.0) + (clock() - start)
+        stage.run(table, dt)
+        timings[stage.name] = timings.get(stage.name, 0.0) + (clock() - start)
 
 
 def skeleton_only(model: Model) -> Model:

@@ -44,8 +44,8 @@ class World(LayerControl, AttachmentControl):
         self._effect_kinds = None  # name -> EffectKind, the built-in ones first (created on first use)
         self._attachments = {}  # (id(parent model), id(prop model)) -> AttachmentGroup
         self.time = 0.0
-        #: The stages :meth:`step` runs over each table, in order: ``(name, stage)`` pairs
-        #: (:data:`systems.schedule.FRAME`; a benchmark may time a variant of one stage).
+        #: The stages :meth:`step` runs over each table, in order (:data:`systems.schedule.FRAME`;
+        #: a benchmark may time a variant of one stage).
         self.stages = FRAME
 
     # -- tables ------------------------------------------------------------------------------

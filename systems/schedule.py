@@ -1,9 +1,14 @@
-"""The frame's stages, in order: the one place that says what runs when."""
+"""The frame's stages, in order, each with what it reads and writes: the one place that says what
+runs when. The benchmark's stage labels, the re-pose path and the tests derive from it."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Callable
+
 from .blending import blend_layers
 from .clock import advance_clocks
+from .columns import column_specs
 from .effects import apply_post_effects, apply_pre_effects
 from .local_to_model import local_to_model
 from .pose_sharing import copy_shared_poses, share_poses
@@ -11,17 +16,103 @@ from .sampling import sample_clips
 from .skinning import skin_meshes
 from .update_rate import move_held_poses, schedule_updates
 
-#: ``(name, stage)`` pairs; each stage is ``stage(table, dt)`` over one model's table.
+_LOCAL = ("local_translation", "local_rotation", "local_scale")
+_SAMPLED = ("layer_translation", "layer_rotation", "layer_scale")
+
+#: A table's state besides its columns, by name: what it is and who sets it. The first six are
+#: set between frames (by the World or a stage of the previous frame); the others within a frame.
+TABLE_STATE = {
+    "time": "world time of this frame, seconds (World.step)",
+    "entity": "entity id of each row (World.spawn, World.despawn)",
+    "effects": "effect groups, applied in this order (World.add_effect)",
+    "reduced_rate": "some row has update_every > 1 (World.set_update_rate)",
+    "pose_sharing": "some row has share_step > 0 (World.set_pose_sharing)",
+    "frame": "frames scheduled so far (schedule_updates)",
+    "due": "this frame's due rows: None (every row) or (count, rows) (schedule_updates)",
+    "skin_due": "held rows moved this frame, skinned too: None or (count, rows) (move_held_poses)",
+    "shared": "this frame's shared poses: None or (count, pose rows, followers, leaders) (share_poses)",
+}
+BETWEEN_FRAMES = ("time", "entity", "effects", "reduced_rate", "pose_sharing", "frame")
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the frame: ``run(table, dt)`` over one model's table.
+
+    ``reads`` and ``writes`` name the columns (:func:`systems.columns.column_specs`) it reads and
+    writes (a column updated in place is in both); ``state_reads`` and ``state_writes`` the table
+    state (:data:`TABLE_STATE`). ``rows`` says which rows it works on; ``repose``: it also runs
+    when a table is re-posed between frames (a carrier moved: :meth:`oslecs.World.attach`).
+    """
+
+    name: str
+    run: Callable
+    label: str  # a short name for tables of timings
+    reads: tuple = ()
+    writes: tuple = ()
+    state_reads: tuple = ()
+    state_writes: tuple = ()
+    rows: str = "every row"
+    repose: bool = False
+
+
 FRAME = (
-    ("schedule_updates", schedule_updates),
-    ("advance_clocks", advance_clocks),
-    ("share_poses", share_poses),
-    ("sample_clips", sample_clips),
-    ("blend_layers", blend_layers),
-    ("copy_shared_poses", copy_shared_poses),
-    ("apply_pre_effects", apply_pre_effects),
-    ("local_to_model", local_to_model),
-    ("apply_post_effects", apply_post_effects),
-    ("move_held_poses", move_held_poses),
-    ("skin_meshes", skin_meshes),
+    Stage("schedule_updates", schedule_updates, "sched", reads=("update_every",), writes=("update_due",),
+          state_reads=("reduced_rate", "frame", "entity"), state_writes=("frame", "due", "skin_due"),
+          rows="every row; nothing unless some row has update_every > 1"),
+    Stage("advance_clocks", advance_clocks, "clocks",
+          reads=("layer_clip", "layer_time", "layer_speed", "layer_mode", "layer_sync", "layer_weight",
+                 "layer_fade_rate", "layer_weight_target", "layer_fade_out"),
+          writes=("layer_time", "layer_sample_time", "layer_weight", "layer_fade_rate"),
+          rows="every row (clocks and fades advance for held rows too)"),
+    Stage("share_poses", share_poses, "share",
+          reads=("share_step", "layer_clip", "layer_sample_time", "layer_weight", "layer_blend", "layer_mask",
+                 "layer_reference"),
+          writes=("layer_sample_time",), state_reads=("pose_sharing", "due"), state_writes=("shared",),
+          rows="due rows; nothing unless some row has share_step > 0"),
+    Stage("sample_clips", sample_clips, "sample", reads=("layer_clip", "layer_sample_time"), writes=_SAMPLED,
+          state_reads=("due", "shared"), rows="due rows, one of each shared pose"),
+    Stage("blend_layers", blend_layers, "blend",
+          reads=("layer_clip", "layer_weight", "layer_blend", "layer_mask", "layer_reference") + _SAMPLED,
+          writes=_LOCAL, state_reads=("due", "shared"), rows="due rows, one of each shared pose"),
+    Stage("copy_shared_poses", copy_shared_poses, "copy", reads=_LOCAL, writes=_LOCAL, state_reads=("shared",),
+          rows="rows that take a shared pose"),
+    Stage("apply_pre_effects", apply_pre_effects, "pre", reads=("layer_clip", "layer_sample_time") + _LOCAL,
+          writes=_LOCAL, state_reads=("effects", "time", "due"), rows="due rows of each effect group"),
+    Stage("local_to_model", local_to_model, "FK", reads=_LOCAL + ("placement",),
+          writes=("placement_posed", "model_matrices"), state_reads=("due",), rows="due rows", repose=True),
+    Stage("apply_post_effects", apply_post_effects, "post",
+          reads=("layer_clip", "layer_sample_time") + _LOCAL + ("model_matrices",), writes=("model_matrices",),
+          state_reads=("effects", "time", "due"), rows="due rows of each effect group", repose=True),
+    Stage("move_held_poses", move_held_poses, "held",
+          reads=("update_due", "placement", "placement_posed", "model_matrices"),
+          writes=("placement_posed", "model_matrices"), state_reads=("due",), state_writes=("skin_due",),
+          rows="held rows whose placement changed", repose=True),
+    Stage("skin_meshes", skin_meshes, "skin", reads=("model_matrices", "skin_enabled"),
+          writes=("vertices", "normals"), state_reads=("due", "skin_due"),
+          rows="due rows and moved held rows, skinning on", repose=True),
 )
+
+#: The stages that re-pose a table between frames (joint matrices and mesh from its local pose).
+REPOSE = tuple(s for s in FRAME if s.repose)
+
+
+def check(stages=FRAME, given=BETWEEN_FRAMES) -> list:
+    """Problems of a stage order, as sentences: a column that is not one, or table state that no
+    earlier stage (nor ``given``, the state set before the stages run) writes. Every column is
+    written when a row is spawned, so any column may be read."""
+    columns = set(column_specs(1, 1, 1, 1))
+    have = set(given)
+    problems = []
+    for s in stages:
+        for name in s.reads + s.writes:
+            if name not in columns:
+                problems.append(f"{s.name}: {name!r} is not a column")
+        for name in s.state_reads + s.state_writes:
+            if name not in TABLE_STATE:
+                problems.append(f"{s.name}: {name!r} is not table state")
+        for name in s.state_reads:
+            if name not in have:
+                problems.append(f"{s.name} reads {name!r}, which no earlier stage writes")
+        have |= set(s.state_writes)
+    return problems

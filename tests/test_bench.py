@@ -13,10 +13,10 @@ from benchmarks.reference import NaivePipeline
 from benchmarks.workloads import Group, Workload, build_world, ozz_like_model, split, workloads
 from oslecs.cli import main
 from tests.shared import asset
+from systems.schedule import FRAME
 from tests.synth import random_model
 
-STAGES = {"schedule_updates", "advance_clocks", "share_poses", "sample_clips", "blend_layers", "copy_shared_poses",
-          "apply_pre_effects", "local_to_model", "apply_post_effects", "move_held_poses", "skin_meshes"}
+STAGES = {s.name for s in FRAME}  # every stage of the frame is timed
 
 
 def test_bench_pipeline_report_shape():

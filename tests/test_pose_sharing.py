@@ -18,9 +18,9 @@ def _step_at_times(world, model, sample_time, dt):
     world.time += dt
     table = world.table(model)
     table.time = world.time
-    for name, stage in FRAME:
-        stage(table, dt)
-        if name == "advance_clocks":
+    for stage in FRAME:
+        stage.run(table, dt)
+        if stage.name == "advance_clocks":
             raw = table.columns["layer_sample_time"][: table.count].copy()
             table.columns["layer_sample_time"][: table.count] = sample_time
     return raw

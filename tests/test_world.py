@@ -117,7 +117,7 @@ def test_step_with_timings_times_every_stage_and_changes_nothing():
     for _ in range(3):
         worlds[0].step(1 / 30, timings=timings)
         worlds[1].step(1 / 30)
-    assert set(timings) == {name for name, _ in worlds[0].stages} | {"place_props"}
+    assert set(timings) == {s.name for s in worlds[0].stages} | {"place_props"}
     assert all(v >= 0 for v in timings.values()) and sum(timings.values()) > 0
     for m in worlds[0].models:
         np.testing.assert_array_equal(worlds[0].vertices(m), worlds[1].vertices(m))
