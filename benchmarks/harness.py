@@ -173,12 +173,8 @@ def _measure(builds, frames, warmup, dt, settle_ms=SETTLE_MS) -> dict:
     timed frame: the timed frame sees its own data in the caches and the threads awake, as in a
     loop of frames of one crowd (the steady state the figures describe), while the turns of all
     builds alternate in time. One settling frame was not enough for a small crowd after the large
-    ones and the output fills: measured (Zen 3, 100 characters interleaved with 1,000, 10,000 and
-    their fills, one run per count of settling frames), a frame of 100 took 1.08x (CesiumMan,
-    8.7 against 8.0 us per character), 1.16x (mixed, 12.0 against 10.3) and 1.4x (Fox, 6.8
-    against 4.8) as long after one settling frame as after 6 or 10 (which agreed within 2%); the
-    ozz-like crowd 0.98x; 1,000 and 10,000 characters within 5% either way. 5 ms is 6 frames of
-    100 CesiumMan, and one of 1,000."""
+    ones and the output fills; 5 ms is 6 frames of 100 CesiumMan, and one of 1,000 (figures:
+    RESULTS.md, "Why the constants")."""
     totals = {label: [] for label, *_ in builds}
     per_stage = {label: {name: [] for name in names} for label, _, names in builds}
     for f in range(warmup + frames):

@@ -352,11 +352,8 @@ def align_stack(typingctx):
     with unaligned 32-byte stores and reloads them soon after. The frame is only as aligned as
     the stack pointer the caller passed (16 bytes by the ABI), so depending on the depth of the
     Python call that started the kernel, those slots straddled cache lines for the thread that
-    runs the first chunks, and the reloads waited for the stores. Measured (Zen 3, AVX2): the
-    skinning stage of 1,000 CesiumMan, called at 16 different Python call depths, took 9.8-10.4 ms
-    at one or two depths in each process and 5.6-5.9 at the others; with the realigned frame,
-    5.7-6.0 at every depth. The benchmark's "slow spells" and the 1.6x slower variants of the
-    kernel were this.
+    runs the first chunks, and the reloads waited for the stores: the skinning stage was up to
+    1.7x slower at some call depths (benchmarks/RESULTS.md, "Why the constants").
     """
     def codegen(context, builder, signature, args):
         try:  # as in prefer_wide_vectors: llvmlite checks attributes against a fixed list

@@ -15,11 +15,9 @@ LOOP, ONCE, PINGPONG = 0, 1, 2
 MODES = {"loop": LOOP, "once": ONCE, "pingpong": PINGPONG}
 #: Phase-sync groups per character are numbered 0 .. MAX_SYNC_GROUPS - 1.
 MAX_SYNC_GROUPS = 8
-#: Tables of at most this many rows advance their clocks on one thread. A row's clocks cost tens of
-#: nanoseconds and a parallel region microseconds: measured (Zen 4, the stage in frames of Fox, two
-#: layers, 200 frames of each kernel alternated), 1 row 6.2 us parallel against 2.1 on one thread,
-#: 34 rows 9.2 against 7.6, 64 rows 6.8 against 7.2, 100 rows 9.5 against 10.6. The same code runs
-#: for every row either way (bit for bit the same results).
+#: Tables of at most this many rows advance their clocks on one thread: a row's clocks cost tens
+#: of nanoseconds, a parallel region microseconds (where they cross: RESULTS.md, "Why the
+#: constants"). The same code runs for every row either way (bit for bit the same results).
 SERIAL_MAX = 64
 
 

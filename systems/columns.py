@@ -59,9 +59,8 @@ def aligned_zeros(shape, dtype, align: int = ALIGN) -> np.ndarray:
     """``np.zeros(shape, dtype)`` whose first element is ``align``-byte aligned (a C-contiguous view
     into a slightly larger zeroed buffer: pages of it that are never written stay uncommitted).
 
-    Measured (Zen 3, AVX2): the skinning stage of 1,000 CesiumMan took 5.9-6.1 ms with its scratch
-    at 0 or 32 bytes past a cache line, 7.6-9.2 ms at 16 or 48; the ozz-like crowd 8.7-8.9 against
-    11.4-13.7 ms. Which one a process got depended on malloc: worlds "kept their own speed".
+    A skinning scratch 16 or 48 bytes past a cache line made the stage 1.25-1.6x slower, depending
+    on where malloc put it (figures: benchmarks/RESULTS.md, "Why the constants").
     """
     dtype = np.dtype(dtype)
     shape = (shape,) if isinstance(shape, (int, np.integer)) else tuple(shape)

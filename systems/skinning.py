@@ -18,28 +18,17 @@ LANES = WIDTH
 RUN = 16
 NRM = 3 * RUN * LANES  # the staged normals follow the staged positions
 #: Output bytes (positions + normals of one model's crowd) above which the skinned vertices bypass
-#: the caches: non-temporal stores, on x86 CPUs with AVX2 or AVX-512 (elsewhere this has no
-#: effect). Measured on a Skylake-SP host (AVX-512, L2 1 MB per core): in the benchmark, with other
-#: crowds' frames in between, an 8 MB output (100 CesiumMan) was skinned in 1.5-2.0 ms with
-#: ordinary stores, 1.16 ms with these (1,000: 0.8x the time), and a mixed crowd of 100 (three
-#: models, 1.4-3.1 MB each) in 1.10 ms with a 4 MB threshold, 0.83 ms with this one; the stage
-#: alone, called again and again on 32 characters (2.5-3 MB, cached): 1.07-1.25x slower with
-#: streams. On a Zen 3 host (AVX2, L3 32 MB), benchmark runs alternated with and without streams:
-#: 1,000 CesiumMan 6.9 against 9.1-9.5 ms, Fox 3.0 against 4.4-5.0, mixed 7.0 against 10.1-10.7,
-#: the ozz-like crowd 14.3 against 13.9-16.1; 100 CesiumMan 0.84 against 0.83-1.07 (but called
-#: again and again on its own, an output that stays in L3 was 0.8x as fast streamed). A
-#: trade-off; the benchmark's interleaved frames decide it. -1: never.
+#: the caches with non-temporal stores (x86 with AVX2 or AVX-512; no effect elsewhere): faster
+#: once a crowd's mesh outgrows the caches, slower for one that stays cached. -1: never.
+#: Chosen with ``oslecs bench`` (figures: benchmarks/RESULTS.md, "Why the constants").
 STREAM_ABOVE = 1 << 20
 #: A crowd's last, partial block of at most this many characters is skinned character by character
-#: (lane = vertex, :func:`_skin_single`) instead of as a block whose empty lanes repeat its last
-#: character; for a crowd smaller than one block, up to SINGLE_MAX_ALONE. 0: never. Measured (Zen
-#: 3, the stage alone, 96 + k characters against 96 + 16): CesiumMan 1 to 5 singly 0.86-0.97 of a
-#: block's time, 6 0.99, 7 and 8 1.01-1.05; the ozz-like crowd 0.90-0.97 up to 5, 1.00 at 6; Fox
-#: 0.92-0.99 up to 4, 1.02 at 5. (Crowds of 1 to 6 alone: 1.1x to 5x faster than a block, 8 0.9x.)
+#: (lane = vertex, :func:`_skin_single`) rather than as a block whose empty lanes repeat its last
+#: character; up to SINGLE_MAX_ALONE for a crowd smaller than one block. 0: never. Where the two
+#: cost the same, measured on the stage alone (RESULTS.md, "Why the constants").
 SINGLE_MAX = 4
 SINGLE_MAX_ALONE = 6
-#: A block's skinning costs about this many single characters' (for sharing the work out between
-#: the chunks). Measured: 6-9 for CesiumMan.
+#: A block costs about this many single characters (to share the work out between the chunks).
 SINGLE_COST = 6
 
 
@@ -117,12 +106,9 @@ def visit_order(count) -> np.ndarray:
     """``(V,) int32``: the order in which a block visits its vertices: each run of RUN vertices
     (``RUN * r`` to ``RUN * r + RUN - 1``) in order of influence count (stably).
 
-    A block's vertex code branches on the count (straight-line code for one to four influences);
-    in mesh order CesiumMan's counts (1-4: 14, 51, 22 and 13% of its vertices) change from vertex
-    to vertex and the branch is mispredicted. A run's vertices are computed into its staging area
-    in any order, so this changes no result. Measured (Zen 3, the stage alone, alternated in one
-    process, four runs each): 1,000 CesiumMan 1.05-1.06x faster, Fox 1.01-1.08x, the ozz-like crowd
-    (four influences everywhere: nothing to sort) 1.01-1.03x.
+    A block's vertex code branches on the count (straight-line code for one to four influences):
+    sorted, the branch is predicted. A run's vertices are computed into its staging area in any
+    order, so this changes no result (figures: benchmarks/RESULTS.md, "Why the constants").
     """
     count = np.asarray(count)
     run = np.arange(count.shape[0]) // RUN
@@ -188,9 +174,8 @@ def _skin_single(pal, count, joints, weights, positions, normals, r0, r1, nv, wo
     are computed RUN vertices at a time by the same vector code as a block's
     (:func:`systems._simd.emit_lanes`), then interleaved into the row. Bit for bit a block's result.
 
-    The loop over runs is in here, not in the caller: a call increments and decrements the
-    reference counts of its array arguments (six calls to NRT_incref on entry). Measured (Zen 3,
-    one CesiumMan alone): 55 us a frame with this loop, 69 with a call per run."""
+    The loop over runs is in here, not in the caller: each call would increment and decrement the
+    reference counts of its array arguments."""
     prefer_wide_vectors()  # as the blocks' loops: the same reciprocal square root as theirs
     align_stack()
     acc, blended, bind = 0, RUN * WIDTH, 2 * RUN * WIDTH  # offsets in work

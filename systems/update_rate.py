@@ -104,10 +104,8 @@ def move_held_poses(table, dt: float = 0.0) -> None:
 
     Why skin anew rather than move the mesh (``D @ v``, which this stage did before): skinning
     writes 24 bytes a vertex (non-temporal stores for large crowds), moving a mesh reads and
-    writes 48 through the caches. In a benchmark run on a Zen 3 host, crowds of 1,000-10,000
-    walking at reduced rates were 1.14-1.22x *slower* than at full rate that way (CesiumMan, Fox;
-    moving the held half of 1,000 CesiumMan took 4.4 ms of an 8.2 ms frame, skinning all of them
-    6.1); skinning them anew, 0.90-1.00.
+    writes 48 through the caches; moving made walking crowds at reduced rates slower than at
+    full rate (benchmarks/RESULTS.md, "Why the constants").
     """
     if due_rows(table) is ALL_ROWS:
         return
