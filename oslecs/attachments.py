@@ -199,7 +199,7 @@ class AttachmentControl:
 
     def _place_props(self, table) -> None:
         """Write the placement of every prop of ``table`` from its parent's current joint matrices."""
-        rows_of = self._entity_row
+        rows_of = self._entities.row
         for g in self._attachments.values():
             if g.prop_model is table.model and len(g):
                 parent = self._tables[id(g.parent_model)]
@@ -233,7 +233,7 @@ class AttachmentControl:
             raise ApiError(f"{what}: {e.args[0]}") from None
         if not len(checked):
             return checked, None
-        slots = np.unique(self._entity_table[checked])
+        slots = np.unique(self._entities.slot[checked])
         if len(slots) != 1:
             names = ", ".join(repr(self._table_list[int(s)].model.name) for s in slots)
             raise ApiError(f"{what}: expected characters of one model, got characters of {names}")
@@ -268,9 +268,9 @@ class AttachmentControl:
 
     def _prune_attachments(self) -> None:
         """After a despawn: drop attachments whose prop or parent is gone."""
-        alive = self._entity_table
+        alive = self._entities.alive
         for key, g in list(self._attachments.items()):
-            g._keep((alive[g.props] >= 0) & (alive[g.parents] >= 0))
+            g._keep(alive(g.props) & alive(g.parents))
             if not len(g):
                 del self._attachments[key]
 

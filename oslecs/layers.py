@@ -143,7 +143,7 @@ class LayerControl:
         return weights
 
     def layer_state(self, ids, layer: int) -> dict:
-        """Current clip names, times, weights and fade rates of one layer, for inspection."""
+        """Current clip names, times, speeds, weights and fade rates of one layer, for inspection."""
         ids, table, rows = self._one_model(ids, "layer_state")
         if table is None or layer >= table.layers:
             return {}
@@ -154,6 +154,7 @@ class LayerControl:
             "clip": [names[k] if k >= 0 else None for k in clips],
             "time": c["layer_time"][rows, layer].copy(),
             "sample_time": c["layer_sample_time"][rows, layer].copy(),
+            "speed": c["layer_speed"][rows, layer].copy(),
             "weight": c["layer_weight"][rows, layer].copy(),
             "fade_rate": c["layer_fade_rate"][rows, layer].copy(),
         }

@@ -88,18 +88,18 @@ class Run:
             if g.velocity is None:
                 continue
             world = self.world
-            alive = world._entity_table[g.ids] >= 0
-            rows = world._entity_row[g.ids[alive]]
-            place = world.table(g.model).columns["placement"]
-            forward = g.direction[alive]
-            speed = world.table(g.model).columns["layer_speed"][rows, 0]
-            place[rows, :3, 3] += (forward * (g.velocity[alive] * speed * dt)[:, None]).astype(np.float32)
+            alive = world.alive(g.ids)
+            ids = g.ids[alive]
+            if not len(ids):
+                continue
+            speed = world.layer_state(ids, 0)["speed"]
+            world.move(ids, g.direction[alive] * (g.velocity[alive] * speed * dt)[:, None])
 
     def fire_actions(self, now: float) -> None:
         """Start every action whose time has come (they start between frames)."""
         while self.events and self.events[0][0] <= now + 1e-9:
             _, _, ids, act, mask = self.events.pop(0)
-            alive = ids[self.world._entity_table[ids] >= 0]
+            alive = ids[self.world.alive(ids)]
             if len(alive):
                 self.world.play(alive, act["clip"], mask=mask, blend=act["blend"], weight=act["weight"],
                                 speed=act["speed"], fade_in=act["fade_in"], fade_out=act["fade_out"])
@@ -251,11 +251,11 @@ def camera_at(run: Run, t: float, aspect: float):
         return Camera(position=tuple(eye), target=tuple(target), yfov_deg=cam["fov"])
     group = run.groups[min(cam["group"], len(run.groups) - 1)]
     world = run.world
-    alive = group.ids[world._entity_table[group.ids] >= 0]
+    alive = group.ids[world.alive(group.ids)]
     if not len(alive):
         return Camera(position=cam["position"], target=tuple(target), yfov_deg=cam["fov"])
     entity = alive[min(cam["member"], len(alive) - 1)]
-    row = int(world._entity_row[entity])
+    row = int(world.rows(entity)[0])
     m = world.joint_world_matrices(group.model)[row]
     root = m[0, :3, 3].astype(np.float64)
     place = world.table(group.model).columns["placement"][row]

@@ -11,10 +11,11 @@ from systems.pose_sharing import shared_count
 from systems.schedule import FRAME
 
 from .attachments import AttachmentControl
+from .entities import Entities
 from .errors import ApiError
 from .layers import LayerControl, per_instance
 from .model import Model
-from .table import _MIN_CAPACITY, Table, run_frame
+from .table import Table, run_frame
 
 
 class World(LayerControl, AttachmentControl):
@@ -37,10 +38,8 @@ class World(LayerControl, AttachmentControl):
             raise ApiError(f"layers: expected at least 1, got {layers}")
         self._layers = int(layers)
         self._tables: dict[int, Table] = {}
-        self._entity_table = np.zeros(0, np.int64)  # table slot of each entity id, -1 when dead
-        self._entity_row = np.zeros(0, np.int64)
         self._table_list: list[Table] = []
-        self._next_id = 0
+        self._entities = Entities()  # each id's table slot (an index into _table_list) and row
         self._effect_kinds = None  # name -> EffectKind, the built-in ones first (created on first use)
         self._attachments = {}  # (id(parent model), id(prop model)) -> AttachmentGroup
         self.time = 0.0
@@ -76,6 +75,31 @@ class World(LayerControl, AttachmentControl):
         t = self.table(model)
         return t.entity[: t.count].copy()
 
+    def alive(self, ids) -> np.ndarray:
+        """``(n,) bool``: which of the integer ``ids`` are characters of this world now (a despawned
+        or never-spawned id: False)."""
+        return self._entities.alive(ids)
+
+    def rows(self, ids) -> np.ndarray:
+        """``(n,) int64``: each character's row in its model's arrays (:meth:`vertices`,
+        :meth:`joint_world_matrices`, ...); rows change when characters are despawned."""
+        return self._entities.row[self._entities.check(ids, unique=False)]
+
+    def move(self, ids, offsets) -> None:
+        """Translate characters in the world: ``offsets`` (3,) or (n, 3), added to each placement's
+        translation (takes effect at the next :meth:`step`)."""
+        ids = self._check_ids(ids)
+        off = np.asarray(offsets, dtype=np.float64)
+        if off.shape == (3,):
+            off = np.broadcast_to(off, (len(ids), 3))
+        if off.shape != (len(ids), 3) or not np.all(np.isfinite(off)):
+            raise ApiError(f"offsets: expected a finite (3,) or ({len(ids)}, 3) array, got shape {off.shape}")
+        slots = self._entities.slot[ids]
+        for slot in np.unique(slots):
+            sel = slots == slot
+            place = self._table_list[int(slot)].columns["placement"]
+            place[self._entities.row[ids[sel]], :3, 3] += off[sel].astype(np.float32)
+
     # -- structural changes ------------------------------------------------------------------
     def spawn(self, model: Model, count: int = 1, *, clip=None, time=0.0, speed=1.0, mode="loop",
               weight=1.0, placement=None) -> np.ndarray:
@@ -104,14 +128,10 @@ class World(LayerControl, AttachmentControl):
         if np.any(weights < 0):
             raise ApiError("weight: blend weights must not be negative")
         places = self._placements(placement, count)
-        ids = np.arange(self._next_id, self._next_id + count, dtype=np.int64)
         if count == 0:
-            return ids
-        self._next_id += count
+            return np.zeros(0, np.int64)
+        ids = self._entities.new(count, self._table_list.index(table), table.count)
         start, stop = table.append(ids, clip_id, times, speeds, weights, mode_id, places)
-        self._grow_entities(self._next_id)
-        self._entity_table[ids] = self._table_list.index(table)
-        self._entity_row[ids] = np.arange(start, stop)
         table.pose(start, stop)
         return ids
 
@@ -122,10 +142,11 @@ class World(LayerControl, AttachmentControl):
         stay where they were.
         """
         ids = self._check_ids(ids)
-        slots = self._entity_table[ids]
+        reg = self._entities
+        slots = reg.slot[ids]
         for slot in np.unique(slots):
             table = self._table_list[slot]
-            rows = np.sort(self._entity_row[ids[slots == slot]])
+            rows = np.sort(reg.row[ids[slots == slot]])
             keep = np.ones(table.count, bool)
             keep[rows] = False
             new_count = table.count - len(rows)
@@ -134,14 +155,14 @@ class World(LayerControl, AttachmentControl):
             for arr in table.columns.values():
                 arr[holes] = arr[movers]
             table.entity[holes] = table.entity[movers]
-            self._entity_row[table.entity[holes]] = holes
+            reg.row[table.entity[holes]] = holes
             table.count = new_count
             table.due = table.shared = None
-        self._entity_table[ids] = -1
+        reg.kill(ids)
         for slot in np.unique(slots):
             for group in self._table_list[slot].effects:
-                group.keep(self._entity_table[group.entities] >= 0)
-                group.rows = self._entity_row[group.entities]
+                group.keep(reg.alive(group.entities))
+                group.rows = reg.row[group.entities]
         self._prune_attachments()
 
     # -- the frame ---------------------------------------------------------------------------
@@ -350,10 +371,11 @@ class World(LayerControl, AttachmentControl):
     def _set_per_character(self, ids, column: str, values) -> list:
         """``column`` of each of the checked ``ids`` := its entry of ``values``; the tables written."""
         tables = []
-        for slot in np.unique(self._entity_table[ids]):
-            sel = self._entity_table[ids] == slot
+        slots = self._entities.slot[ids]
+        for slot in np.unique(slots):
+            sel = slots == slot
             table = self._table_list[int(slot)]
-            table.columns[column][self._entity_row[ids[sel]]] = values[sel]
+            table.columns[column][self._entities.row[ids[sel]]] = values[sel]
             tables.append(table)
         return tables
 
@@ -387,40 +409,15 @@ class World(LayerControl, AttachmentControl):
             raise ApiError(f"placement: expected a finite (4, 4) or ({count}, 4, 4) array, got shape {p.shape}")
         return p.astype(np.float32)
 
-    def _grow_entities(self, size: int) -> None:
-        if size <= len(self._entity_table):
-            return
-        new = max(size, 2 * len(self._entity_table), _MIN_CAPACITY)
-        for name in ("_entity_table", "_entity_row"):
-            old = getattr(self, name)
-            arr = np.full(new, -1, np.int64)
-            arr[: len(old)] = old
-            setattr(self, name, arr)
-
     def _one_model(self, ids, what):
         """``(ids, table, rows)`` for characters of one model; ``table`` is None for no ids."""
         ids = self._check_ids(ids)
-        slots = np.unique(self._entity_table[ids])
+        slots = np.unique(self._entities.slot[ids])
         if len(slots) > 1:
             raise ApiError(f"{what}: ids must all belong to one model")
         if len(ids) == 0:
             return ids, None, None
-        return ids, self._table_list[int(slots[0])], self._entity_row[ids]
+        return ids, self._table_list[int(slots[0])], self._entities.row[ids]
 
     def _check_ids(self, ids) -> np.ndarray:
-        ids = np.asarray(ids)
-        if ids.ndim == 0:
-            ids = ids.reshape(1)
-        if ids.size == 0:
-            return ids.astype(np.int64)
-        if ids.dtype.kind not in "iu":
-            raise ApiError(f"ids: expected integer entity ids, got dtype {ids.dtype}")
-        ids = ids.astype(np.int64)
-        bad = (ids < 0) | (ids >= self._next_id)
-        if not bad.any():
-            bad = self._entity_table[ids] < 0
-        if bad.any():
-            raise ApiError(f"ids: entity {int(ids[bad][0])} does not exist (never spawned or despawned)")
-        if len(np.unique(ids)) != len(ids):
-            raise ApiError("ids: an entity is listed twice")
-        return ids
+        return self._entities.check(ids)

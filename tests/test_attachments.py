@@ -38,12 +38,12 @@ def offset(t=(0.0, 0.0, 0.0), seed=None):
 
 
 def joint_world(world, model, parents, joint):
-    rows = world._entity_row[np.asarray(parents)]
+    rows = world.rows(parents)
     return world.joint_world_matrices(model)[rows, model.skeleton.index(joint)].astype(np.float64)
 
 
 def placed(world, model, props):
-    return world.placements(model)[world._entity_row[np.asarray(props)]].astype(np.float64)
+    return world.placements(model)[world.rows(props)].astype(np.float64)
 
 
 def posed_vertices(model, placement):
@@ -87,7 +87,7 @@ def test_prop_follows_its_joint_after_post_effects_when_its_table_comes_first(pe
             want = joint_world(world, person, ids, joint) @ off
             np.testing.assert_allclose(placed(world, model, props), want, atol=2e-6)
             # the prop's own pipeline ran after it was placed: its vertices are there this frame
-            np.testing.assert_allclose(world.vertices(model)[world._entity_row[props]], posed_vertices(model, want),
+            np.testing.assert_allclose(world.vertices(model)[world.rows(props)], posed_vertices(model, want),
                                        atol=2e-5)
             moved = max(moved, np.abs(joint_world(plain, person, plain_ids, joint) - joint_world(
                 world, person, ids, joint)).max())

@@ -122,3 +122,25 @@ def test_step_with_timings_times_every_stage_and_changes_nothing():
     for m in worlds[0].models:
         np.testing.assert_array_equal(worlds[0].vertices(m), worlds[1].vertices(m))
         np.testing.assert_array_equal(worlds[0].joint_world_matrices(m), worlds[1].joint_world_matrices(m))
+
+
+def test_alive_rows_and_move_follow_characters_through_despawn():
+    model = random_model(seed=6)
+    world = World()
+    ids = world.spawn(model, 5, clip=next(iter(model.clips)))
+    world.despawn(ids[[0, 2]])
+    assert world.alive(np.array([ids[0], ids[1], 99, -1])).tolist() == [False, True, False, False]
+    rows = world.rows(ids[[1, 3, 4, 1]])  # rows of the model's arrays; an id may repeat
+    assert sorted(set(rows.tolist())) == [0, 1, 2] and rows[0] == rows[3]
+    assert np.array_equal(world.ids(model)[rows], ids[[1, 3, 4, 1]])
+    before = world.placements(model).copy()
+    world.move(ids[[3, 4]], [[1.0, 0, 0], [0, 2.0, 0]])
+    after = world.placements(model)
+    r1, r3, r4 = world.rows(ids[[1, 3, 4]])
+    assert np.allclose(after[r3, :3, 3] - before[r3, :3, 3], [1, 0, 0])
+    assert np.allclose(after[r4, :3, 3] - before[r4, :3, 3], [0, 2, 0])
+    assert np.array_equal(after[r1], before[r1])
+    with pytest.raises(ApiError, match="entity"):
+        world.rows(ids[0])
+    with pytest.raises(ApiError, match="offsets"):
+        world.move(ids[[1]], [1.0, 2.0])
