@@ -78,7 +78,7 @@ def _arguments(table) -> tuple:
     layers = live(table, "sample_clips", "layer_translation", "layer_rotation", "layer_scale")
     blend = live(table, "blend_layers", "layer_blend", "layer_mask", "layer_reference")
     pose = live(table, "local_to_model", "local_translation", "local_rotation", "local_scale", "placement",
-                "placement_posed", "model_matrices")
+                "placement_posed", "world_matrices")
     out = live(table, "skin_meshes", "vertices", "normals")
     stream = skinning.STREAM_ABOVE >= 0 and out[0].nbytes + out[1].nbytes > skinning.STREAM_ABOVE
     head = (np.array([0, h, n], np.int64), np.arange(0, h, dtype=np.int64), np.arange(h, n, dtype=np.int64),
@@ -113,7 +113,7 @@ def check(workload, n: int = 37, frames: int = 3) -> dict:
         world.step(1 / 30)
     return {col: max(float(np.abs(a.columns[col][: a.count] - b.columns[col][: b.count]).max())
                      for a, b in zip(staged[1], tables) if a.count)
-            for col in ("vertices", "normals", "model_matrices", "layer_sample_time")}
+            for col in ("vertices", "normals", "world_matrices", "layer_sample_time")}
 
 
 def measure(workload, sizes, rounds: int, dt: float = 1 / 30) -> dict:

@@ -61,14 +61,14 @@ def bench_propagation(joint_counts=PROPAGATION_JOINTS, *, characters=1000, frame
                 table.effects = [partial]
                 apply_post_effects(table)
                 t2 = time.perf_counter()
-                got = table.columns["model_matrices"][: table.count].copy() if f == warmup + frames - 1 else None
+                got = table.columns["world_matrices"][: table.count].copy() if f == warmup + frames - 1 else None
                 local_to_model(table)
                 table.effects = [full]
                 t3 = time.perf_counter()
                 apply_post_effects(table)
                 t4 = time.perf_counter()
                 if got is not None:
-                    diff = float(np.abs(got - table.columns["model_matrices"][: table.count]).max())
+                    diff = float(np.abs(got - table.columns["world_matrices"][: table.count]).max())
                 if f >= warmup:
                     samples["local_to_model"].append(t1 - t0)
                     samples["partial"].append(t2 - t1)

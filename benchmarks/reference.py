@@ -21,7 +21,7 @@ def skin_before(table, skin_matrices) -> None:
     c = table.columns
     rt = table.runtime
     skin = skin_matrices[:n]
-    _palette(c["model_matrices"][:n], rt.palette_joints, rt.palette_inverse_bind, skin)
+    _palette(c["world_matrices"][:n], rt.palette_joints, rt.palette_inverse_bind, skin)
     _skin(skin, rt.bind_positions, rt.bind_normals, rt.influence_joints, rt.influence_weights, c["vertices"][:n],
           c["normals"][:n])
 @njit(parallel=True, **_JIT)

@@ -28,7 +28,6 @@ from numba import njit, prange
 from systems.schedule import REPOSE
 
 from .errors import ApiError
-from .masks import _joint_index
 
 #: The stages a placement change affects: forward kinematics onwards (the local pose stays valid).
 
@@ -78,7 +77,7 @@ def place_props(parent_matrices, parent_rows, joints, offsets, prop_rows, placem
 
     Parameters
     ----------
-    parent_matrices : (N, J, 4, 4) float32, the parent table's ``model_matrices``
+    parent_matrices : (N, J, 4, 4) float32, the parent table's ``world_matrices``
     parent_rows, prop_rows : (n,) int64; prop rows are distinct
     joints : (n,) int32
     offsets : (n, 4, 4) float32
@@ -134,10 +133,7 @@ class AttachmentControl:
         elif len(parents) != n:
             raise ApiError(f"attach: {n} props but {len(parents)} parents; give one parent per prop, or one for all")
         parent_model, prop_model = parent_table.model, prop_table.model
-        try:
-            j = _joint_index(parent_model.skeleton, joint)
-        except ApiError as e:
-            raise ApiError(f"attach: joint: {e.args[0]} (model {parent_model.name!r})") from None
+        j = parent_model.skeleton.joint(joint, f"attach: joint (model {parent_model.name!r})")
         offsets = _offsets(offset, n)
         path = self._model_path(prop_model, parent_model)
         if path is not None:
@@ -203,7 +199,7 @@ class AttachmentControl:
         for g in self._attachments.values():
             if g.prop_model is table.model and len(g):
                 parent = self._tables[id(g.parent_model)]
-                place_props(parent.columns["model_matrices"], rows_of[g.parents], g.joints, g.offsets,
+                place_props(parent.columns["world_matrices"], rows_of[g.parents], g.joints, g.offsets,
                             rows_of[g.props], table.columns["placement"])
 
     def _repose(self, model) -> None:

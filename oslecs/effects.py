@@ -80,7 +80,6 @@ different seeds.
 
 from __future__ import annotations
 
-import difflib
 import inspect
 import math
 import re
@@ -90,7 +89,7 @@ from typing import Callable
 import numpy as np
 from numba import njit
 
-from .errors import ApiError
+from .errors import ApiError, did_you_mean
 from .random import draw_value, uniform01
 
 __all__ = ["EFFECT_JIT", "EffectGroup", "EffectKind", "Option", "Param", "create_group",
@@ -290,8 +289,7 @@ class EffectGroup:
 
 def _unknown(kind: EffectKind, name: str) -> str:
     known = [p.name for p in kind.params] + [o.name for o in kind.options]
-    close = difflib.get_close_matches(name, known, n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    hint = did_you_mean(name, known)
     listing = ", ".join(f"{p.name} [{p.unit}]" for p in kind.params) or "(none)"
     opts = f"; options: {', '.join(o.name for o in kind.options)}" if kind.options else ""
     return f"effect {kind.name!r}: unknown parameter {name!r}{hint}; its parameters: {listing}{opts}"
@@ -303,17 +301,8 @@ def resolve_joints(skeleton, joints, kind_name: str = "effect") -> np.ndarray:
         joints = [joints]
     out = []
     for j in joints:
-        if isinstance(j, str):
-            if j not in skeleton.names:
-                close = difflib.get_close_matches(j, skeleton.names, n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise ApiError(f"effect {kind_name!r}: the skeleton has no joint {j!r}{hint}")
-            out.append(skeleton.index(j))
-        elif isinstance(j, (int, np.integer)) and not isinstance(j, bool):
-            if not 0 <= int(j) < skeleton.num_joints:
-                raise ApiError(f"effect {kind_name!r}: joint index {int(j)} is outside the skeleton "
-                               f"(0..{skeleton.num_joints - 1})")
-            out.append(int(j))
+        if isinstance(j, (str, int, np.integer)) and not isinstance(j, bool):
+            out.append(skeleton.joint(j, f"effect {kind_name!r}"))
         else:
             raise ApiError(f"effect {kind_name!r}: joints must be names or indices, got {j!r}")
     if not out:

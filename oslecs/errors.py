@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import os
 
 
@@ -39,6 +40,13 @@ class FormatError(OslecsError, ValueError):
 
 class ApiError(OslecsError, ValueError):
     """An argument given to a public function was invalid (wrong shape, unknown name, ...)."""
+
+
+def did_you_mean(word, options, cutoff: float = 0.6) -> str:
+    """``'; did you mean "x"?'`` for the closest of ``options`` to ``word``, or ``""``: the one
+    suggestion every error message of oslecs makes."""
+    close = difflib.get_close_matches(str(word), list(options), n=1, cutoff=cutoff)
+    return f'; did you mean "{close[0]}"?' if close else ""
 
 
 class FormatWarning(UserWarning):

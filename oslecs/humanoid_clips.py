@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .model import ROTATION, TRANSLATION, Clip, Skeleton
-from .transforms import quat_from_axis_angle, quat_multiply, quat_to_matrix
+from .transforms import quat_between, quat_conjugate, quat_from_axis_angle, quat_multiply, quat_rotate, quat_slerp
 
 KEYS_PER_SECOND = 30
 _X, _Y, _Z = np.eye(3)
@@ -44,34 +44,6 @@ def _mul(*qs) -> np.ndarray:
     for q in qs[1:]:
         out = quat_multiply(out, q)
     return out
-
-
-def _conj(q):
-    return q * np.array([-1.0, -1.0, -1.0, 1.0])
-
-
-def _apply(q, v):
-    return np.einsum("...ij,...j->...i", quat_to_matrix(q), v)
-
-
-def _between(u, v):
-    """Shortest-arc rotation taking unit vectors ``u`` to ``v`` (never opposite here)."""
-    q = np.concatenate([np.cross(u, v), 1.0 + np.sum(u * v, axis=-1, keepdims=True)], axis=-1)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
-def _slerp(a, b, s):
-    s = np.asarray(s, float)[..., None]
-    d = np.sum(a * b, axis=-1, keepdims=True)
-    b = np.where(d < 0, -b, b)
-    d = np.abs(d)
-    theta = np.arccos(np.clip(d, -1.0, 1.0))
-    small = theta < 1e-6
-    sin = np.where(small, 1.0, np.sin(theta))
-    wa = np.where(small, 1.0 - s, np.sin((1.0 - s) * theta) / sin)
-    wb = np.where(small, s, np.sin(s * theta) / sin)
-    q = wa * a + wb * b
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
 def _ease(x):
@@ -126,17 +98,17 @@ def _leg_ik(rig, side, hips_t, hips_q, ankle, pitch, toe):
     up, knee, foot = j(side + "UpLeg"), j(side + "Leg"), j(side + "Foot")
     t1, t2 = rig.t[knee], rig.t[foot]
     l1, l2 = np.linalg.norm(t1), np.linalg.norm(t2)
-    hip = hips_t + _apply(hips_q, rig.t[up])
-    v = _apply(_conj(hips_q), ankle - hip)
+    hip = hips_t + quat_rotate(hips_q, rig.t[up])
+    v = quat_rotate(quat_conjugate(hips_q), ankle - hip)
     dist = np.linalg.norm(v, axis=-1)
     reach = np.clip(dist, abs(l1 - l2) + 1e-4, 0.9995 * (l1 + l2))
     cos_knee = np.clip((reach ** 2 - l1 ** 2 - l2 ** 2) / (2.0 * l1 * l2), -1.0, 1.0)
     bend = np.degrees(np.arccos(cos_knee))
     q_knee = _rot(_X, bend)
-    u = t1 + _apply(q_knee, t2)
-    q_up = _between(u / np.linalg.norm(u, axis=-1, keepdims=True), v / dist[:, None])
+    u = t1 + quat_rotate(q_knee, t2)
+    q_up = quat_between(u / np.linalg.norm(u, axis=-1, keepdims=True), v / dist[:, None])
     q_leg_world = _mul(hips_q, q_up, q_knee)
-    q_foot = _mul(_conj(q_leg_world), _rot(_X, pitch))
+    q_foot = _mul(quat_conjugate(q_leg_world), _rot(_X, pitch))
     q_toe = _rot(_X, -np.asarray(toe))
     return {up: q_up, knee: q_knee, foot: q_foot, j(side + "ToeBase"): q_toe}
 
@@ -306,12 +278,12 @@ def _wave(rig: _Rig):
     arm0, fore0 = _arm(rig, "Right", n, down=37.0, swing=2.0, elbow=12.0)
     arm1 = np.tile(_mul(_rot(_Y, 22.0), _rot(_Z, -58.0)), (n, 1))
     shoulder = _rot(_Z, -10.0 * env)
-    q_arm = _slerp(arm0, arm1, env)
+    q_arm = quat_slerp(arm0, arm1, env)
     # the raised forearm points up, swinging side to side in the frontal plane
-    target = _apply(_rot(_Z, wave), np.array([-0.08, 1.0, 0.15]) / np.linalg.norm([-0.08, 1.0, 0.15]))
+    target = quat_rotate(_rot(_Z, wave), np.array([-0.08, 1.0, 0.15]) / np.linalg.norm([-0.08, 1.0, 0.15]))
     parent = _mul(shoulder, arm1)
-    fore1 = _between(np.tile(rig.arm_dir("Right"), (n, 1)), _apply(_conj(parent), target))
-    q_fore = _slerp(fore0, fore1, env)
+    fore1 = quat_between(np.tile(rig.arm_dir("Right"), (n, 1)), quat_rotate(quat_conjugate(parent), target))
+    q_fore = quat_slerp(fore0, fore1, env)
     q_hand = _rot(_Z, 0.6 * wave + 8.0 * env)
     rot = {j("RightShoulder"): shoulder, j("RightArm"): q_arm, j("RightForeArm"): q_fore, j("RightHand"): q_hand}
     return _clip(rig, "wave", t, rot, {}, loop=False)

@@ -20,7 +20,6 @@ disagrees with them.
 from __future__ import annotations
 
 import dataclasses
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,23 +37,6 @@ DOUBTFUL = 0.6
 
 def _label(names, j):
     return names[j] if names.count(names[j]) == 1 else f"{names[j]}@{j}"
-
-
-def resolve_joint(skeleton: Skeleton, name, what: str) -> int:
-    """Index of a joint given as a name, ``"name@index"`` or an int; ApiError if unknown."""
-    n = skeleton.num_joints
-    if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
-        if 0 <= name < n:
-            return int(name)
-        raise ApiError(f"{what}: joint index {name} is outside the skeleton (0..{n - 1})")
-    s = str(name)
-    m = re.fullmatch(r"(.*)@(\d+)", s)
-    if m and int(m.group(2)) < n and skeleton.names[int(m.group(2))] == m.group(1):
-        return int(m.group(2))
-    if s in skeleton.names:
-        return skeleton.names.index(s)
-    shown = ", ".join(skeleton.names[:12]) + (", ..." if n > 12 else "")
-    raise ApiError(f"{what}: no joint named {s!r}; the joints are: {shown}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,8 +111,8 @@ class JointMap:
         conf = self.confidence.copy()
         reasons = list(self.reasons)
         for t, s in overrides.items():
-            j = resolve_joint(target, t, "overrides (target joint)")
-            src[j] = -1 if s is None else resolve_joint(source, s, f"overrides[{t!r}] (source joint)")
+            j = target.joint(t, "overrides (target joint)")
+            src[j] = -1 if s is None else source.joint(s, f"overrides[{t!r}] (source joint)")
             reasons[j] = "override" if s is not None else "override: left unmapped"
             conf[j] = 1.0 if s is not None else 0.0
         sp, tp = consistent_profiles(self.source_profile, self.target_profile, src)

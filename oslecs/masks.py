@@ -2,25 +2,11 @@
 
 from __future__ import annotations
 
-import difflib
 
 import numpy as np
 
 from .errors import ApiError
 from .model import COMPONENT_BITS, Clip, Skeleton
-
-
-def _joint_index(skeleton: Skeleton, name) -> int:
-    if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
-        if not 0 <= name < skeleton.num_joints:
-            raise ApiError(f"joint index {name} is outside the skeleton (0..{skeleton.num_joints - 1})")
-        return int(name)
-    try:
-        return skeleton.index(name)
-    except KeyError:
-        close = difflib.get_close_matches(str(name), skeleton.names, n=3)
-        hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
-        raise ApiError(f"no joint named {name!r} in this skeleton{hint}") from None
 
 
 class JointMask:
@@ -59,14 +45,14 @@ class JointMask:
         """``weight`` on the listed joints (names or indices), 0 elsewhere."""
         w = np.zeros(skeleton.num_joints)
         for n in names:
-            w[_joint_index(skeleton, n)] = weight
+            w[skeleton.joint(n, 'mask')] = weight
         return cls(skeleton, w, name or "joints")
 
     @classmethod
     def subtree(cls, skeleton: Skeleton, root, weight: float = 1.0, include_root: bool = True,
                 name: str | None = None) -> "JointMask":
         """``weight`` on ``root`` (unless ``include_root`` is False) and everything below it."""
-        j = _joint_index(skeleton, root)
+        j = skeleton.joint(root, 'mask')
         w = np.zeros(skeleton.num_joints)
         w[skeleton.descendants(j)] = weight
         if include_root:

@@ -8,13 +8,14 @@ are made read-only when the object is built.
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Mapping
 
 import numpy as np
 
-from .errors import ApiError
+from .errors import ApiError, did_you_mean
 from .transforms import compose_trs, world_matrices
 
 #: Channel indices of a track: which part of a joint's local transform it animates.
@@ -107,6 +108,25 @@ class Skeleton:
             return self._index[name]
         except KeyError:
             raise KeyError(f"no joint named {name!r} in this skeleton") from None
+
+    def joint(self, name, what: str = "joint") -> int:
+        """Index of a joint given as a name, ``"name@index"`` (names that repeat) or an index;
+        an ApiError naming ``what`` (the argument or key) and the closest name when unknown."""
+        n = self.num_joints
+        if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
+            if 0 <= name < n:
+                return int(name)
+            raise ApiError(f"{what}: joint index {name} is outside the skeleton (0..{n - 1})")
+        if not isinstance(name, str):
+            raise ApiError(f"{what}: expected a joint name or index, got {name!r}")
+        if name in self._index:
+            return self._index[name]
+        m = re.fullmatch(r"(.*)@(\d+)", name)
+        if m and int(m.group(2)) < n and self.names[int(m.group(2))] == m.group(1):
+            return int(m.group(2))
+        hint = did_you_mean(name, self.names) or "; the joints are: " + ", ".join(self.names[:12]) + (
+            ", ..." if n > 12 else "")
+        raise ApiError(f"{what}: no joint named {name!r}{hint}")
 
     def children(self, joint: int) -> np.ndarray:
         """Indices of the direct children of ``joint``."""

@@ -9,9 +9,9 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import FormatError, OslecsError
+from .errors import FormatError, OslecsError, did_you_mean
 from .props import PROCEDURAL_PROPS
-from .schema import Problem, did_you_mean, validate
+from .schema import Problem, validate
 from .video import WRITER_EXTENSIONS
 from .scene_schema import SCENE
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from .props import PROCEDURAL_PROPS
-from .schema import Problem, Table, boolean, custom, did_you_mean, list_of, number, show, string, vector
+from .errors import did_you_mean
+from .schema import Problem, Table, boolean, custom, list_of, number, show, string, vector
 
 PLACEMENTS = ("grid", "random", "disc", "line", "path", "list")
 BLEND_MODES = ("blend", "override", "additive")

@@ -7,10 +7,11 @@ description and example; :func:`validate` checks a parsed document against it an
 
 from __future__ import annotations
 
-import difflib
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
+
+from .errors import did_you_mean
 
 MISSING = object()
 
@@ -63,12 +64,6 @@ class Table:
     entry: "Table | None" = None  # a table of user-named entries ([models.NAME]) of this Table
     extra: Callable | None = None  # cross-key check(cleaned, path, problems)
     default: Any = field(default=MISSING)
-
-
-def did_you_mean(word, options, cutoff: float = 0.6) -> str:
-    """``'; did you mean "x"?'`` for the closest of ``options`` to ``word``, or ``""``."""
-    close = difflib.get_close_matches(str(word), list(options), n=1, cutoff=cutoff)
-    return f'; did you mean "{close[0]}"?' if close else ""
 
 
 def _join(path, key):

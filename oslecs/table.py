@@ -173,4 +173,4 @@ def sample_world(model: Model, clip: str, times) -> np.ndarray:
     table.append(np.arange(n, dtype=np.int64), clip_id, times, np.float32(0.0),
                  np.float32(1.0), MODES["once"], np.eye(4, dtype=np.float32))
     table.pose(0, n)
-    return table.columns["model_matrices"][:n].astype(np.float64)
+    return table.columns["world_matrices"][:n].astype(np.float64)

@@ -63,6 +63,38 @@ def quat_from_euler(angles_deg: np.ndarray, order: str) -> np.ndarray:
     return q
 
 
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    """The conjugate (for a unit quaternion, the inverse) of ``q (..., 4)`` xyzw."""
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def quat_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v (..., 3)`` turned by the unit quaternions ``q (..., 4)``."""
+    return np.einsum("...ij,...j->...i", quat_to_matrix(q), v)
+
+
+def quat_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The shortest-arc unit quaternion taking unit vectors ``u`` to ``v`` (..., 3); undefined
+    for opposite vectors."""
+    q = np.concatenate([np.cross(u, v), 1.0 + np.sum(u * v, axis=-1, keepdims=True)], axis=-1)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def quat_slerp(a: np.ndarray, b: np.ndarray, s) -> np.ndarray:
+    """Spherical interpolation from ``a`` to ``b`` (..., 4) at ``s`` (0: a, 1: b), the short way."""
+    s = np.asarray(s, float)[..., None]
+    d = np.sum(a * b, axis=-1, keepdims=True)
+    b = np.where(d < 0, -b, b)
+    d = np.abs(d)
+    theta = np.arccos(np.clip(d, -1.0, 1.0))
+    small = theta < 1e-6
+    sin = np.where(small, 1.0, np.sin(theta))
+    wa = np.where(small, 1.0 - s, np.sin((1.0 - s) * theta) / sin)
+    wb = np.where(small, s, np.sin(s * theta) / sin)
+    q = wa * a + wb * b
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrices ``(..., 3, 3)`` of xyzw quaternions (normalised first)."""
     x, y, z, w = np.moveaxis(quat_normalize(q), -1, 0)

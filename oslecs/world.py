@@ -349,7 +349,7 @@ class World(LayerControl, AttachmentControl):
 
     def joint_world_matrices(self, model: Model) -> np.ndarray:
         """``(N, J, 4, 4) float32`` world matrices of every joint of ``model``'s characters."""
-        return self._column(model, "model_matrices")
+        return self._column(model, "world_matrices")
 
     def placements(self, model: Model) -> np.ndarray:
         """``(N, 4, 4) float32`` model-to-world transform of each of ``model``'s characters."""

@@ -41,7 +41,7 @@ def column_specs(layers: int, joints: int, palette: int, vertices: int) -> dict:
         "placement_posed": ((4, 4), np.float32, None),
         # pose sharing (systems.pose_sharing): quantum of the shared sample times in seconds; 0: not shared
         "share_step": ((), np.float64, 0.0),
-        "model_matrices": ((j, 4, 4), np.float32, 0.0),
+        "world_matrices": ((j, 4, 4), np.float32, 0.0),
         # skinned mesh (the skinning matrices live only in the skinning kernel's scratch)
         "skin_enabled": ((), np.int8, 1),  # 0: not drawn, keep the last skinned mesh (skinning skipped)
         "vertices": ((v, 3), np.float32, 0.0),

@@ -35,7 +35,7 @@ def apply_pre_effects(table, dt: float = 0.0) -> None:
 
 
 def apply_post_effects(table, dt: float = 0.0) -> None:
-    """Run every ``"post"`` effect group on ``model_matrices (n, J, 4, 4)``, then re-propagate.
+    """Run every ``"post"`` effect group on ``world_matrices (n, J, 4, 4)``, then re-propagate.
 
     For each character and joint ``j`` of a group: ``fn(time, phase, params[r], k, joint_data[k],
     M[j])`` changes the joint's world matrix in place, then only ``j``'s descendants are
@@ -44,7 +44,7 @@ def apply_post_effects(table, dt: float = 0.0) -> None:
     group calls ``fn(time, phase, params[r], joint_data, joints, M)`` once per character, then
     recomputes the joints below its joints that are not its own.
     """
-    clip, sample_time, lt, lr, ls, model = live(table, "apply_post_effects", *_PRE_COLUMNS, "model_matrices")
+    clip, sample_time, lt, lr, ls, model = live(table, "apply_post_effects", *_PRE_COLUMNS, "world_matrices")
     rt = table.runtime
     for g in table.effects:
         if g.kind.stage == "post" and len(g.rows):

@@ -10,7 +10,7 @@ from .update_rate import due_rows, row_count, row_of
 
 
 def local_to_model(table, dt: float = 0.0) -> None:
-    """Write ``model_matrices (n, J, 4, 4) float32`` from the local pose and ``placement (n, 4, 4)``.
+    """Write ``world_matrices (n, J, 4, 4) float32`` from the local pose and ``placement (n, 4, 4)``.
 
     ``M[j] = M[parent[j]] @ T(t_j) @ R(q_j) @ S(s_j)``; roots use the character's placement as
     parent. Joints are in depth-first order (``parent[j] < j``), so one forward loop suffices.
@@ -18,7 +18,7 @@ def local_to_model(table, dt: float = 0.0) -> None:
     its matrices were made with, see :mod:`systems.update_rate`).
     """
     t, q, s, placement, posed, out = live(table, "local_to_model", "local_translation", "local_rotation",
-                                          "local_scale", "placement", "placement_posed", "model_matrices")
+                                          "local_scale", "placement", "placement_posed", "world_matrices")
     _fk(due_rows(table), table.runtime.parents, t, q, s, placement, posed, out)
 
 

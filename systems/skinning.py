@@ -33,7 +33,7 @@ SINGLE_COST = 6
 
 
 def skin_meshes(table, dt: float = 0.0) -> None:
-    """Write ``vertices`` and ``normals (n, V, 3) float32`` from ``model_matrices (n, J, 4, 4)``.
+    """Write ``vertices`` and ``normals (n, V, 3) float32`` from ``world_matrices (n, J, 4, 4)``.
 
     A vertex is ``sum_k w_k S[j_k] @ v`` with the skinning matrix
     ``S[p] = model[palette_joints[p]] @ palette_inverse_bind[p]`` and the blended matrix applied
@@ -48,7 +48,7 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     Characters are skinned LANES at a time; the last few of a crowd (see SINGLE_MAX) one at a
     time, with the same arithmetic: a character's mesh does not depend on its row or its crowd.
     """
-    model, enabled, verts, normals = live(table, "skin_meshes", "model_matrices", "skin_enabled", "vertices",
+    model, enabled, verts, normals = live(table, "skin_meshes", "world_matrices", "skin_enabled", "vertices",
                                           "normals")
     rt = table.runtime
     n = verts.shape[0]

@@ -96,7 +96,7 @@ def move_held_poses(table, dt: float = 0.0) -> None:
 
     For a row not due this frame whose ``placement`` differs from ``placement_posed`` (the one its
     matrices were made with): ``D = placement @ inverse(placement_posed)``,
-    ``model_matrices[j] = D @ model_matrices[j]`` and ``placement_posed = placement``; the row is
+    ``world_matrices[j] = D @ world_matrices[j]`` and ``placement_posed = placement``; the row is
     added to the rows the skinning stage skins this frame (:func:`skin_rows`; a row with skinning
     off keeps its mesh). The result is the held pose at the current placement: what forward
     kinematics and skinning of the held local pose would give, up to rounding. Nothing runs when
@@ -110,7 +110,7 @@ def move_held_poses(table, dt: float = 0.0) -> None:
     if due_rows(table) is ALL_ROWS:
         return
     due, placement, posed, model = live(table, "move_held_poses", "update_due", "placement", "placement_posed",
-                                        "model_matrices")
+                                        "world_matrices")
     moved = np.empty(due.shape[0], np.int8)
     rows = np.empty(due.shape[0], np.int64)
     count = _move_held(due, placement, posed, model, moved, rows)

@@ -207,7 +207,7 @@ def test_errors_name_the_problem(person):
     crate, hat = box(), sphere()
     crates = world.spawn(crate, 3)
     hats = world.spawn(hat, 2)
-    with pytest.raises(ApiError, match=r"no joint named 'RightHnd'.*did you mean 'RightHand'"):
+    with pytest.raises(ApiError, match=r"no joint named 'RightHnd'; did you mean \"RightHand\""):
         world.attach(crates, ids, "RightHnd")
     with pytest.raises(ApiError, match="3 props but 2 parents"):
         world.attach(crates, ids[:2], "RightHand")

@@ -231,7 +231,7 @@ def test_the_fused_frame_prototype_gives_the_stages_results_bit_for_bit():
     proto = _fused_prototype()
     workload = Workload("synthetic", "", [Group(random_model(5, joints=9, vertices=70), ("c0", "c1"))])
     diff = proto.check(workload, n=37, frames=3)
-    assert set(diff) == {"vertices", "normals", "model_matrices", "layer_sample_time"}
+    assert set(diff) == {"vertices", "normals", "world_matrices", "layer_sample_time"}
     assert all(v == 0 for v in diff.values()), diff
 
 

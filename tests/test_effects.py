@@ -64,7 +64,7 @@ def pose(world, model):
     c = world.table(model).columns
     n = world.count(model)
     return (c["local_translation"][:n].astype(float), c["local_rotation"][:n].astype(float),
-            c["local_scale"][:n].astype(float), c["model_matrices"][:n].astype(float),
+            c["local_scale"][:n].astype(float), c["world_matrices"][:n].astype(float),
             c["placement"][:n].astype(float))
 
 
@@ -536,11 +536,11 @@ def test_unknown_kind(spawned):
 
 def test_unknown_parameter_suggests_the_nearest(spawned):
     world, _, ids = spawned
-    with pytest.raises(ApiError, match=r"unknown parameter 'amplitud' \(did you mean 'amplitude'\?\).*frequency"):
+    with pytest.raises(ApiError, match=r"unknown parameter 'amplitud'; did you mean \"amplitude\"\?.*frequency"):
         world.add_effect(ids, "sway", amplitud=3)
 
 
-@pytest.mark.parametrize("joints, match", [(["Spin"], "no joint 'Spin'.*did you mean 'Spine'"), ([99], "outside"),
+@pytest.mark.parametrize("joints, match", [(["Spin"], "no joint named 'Spin'; did you mean \"Spine\""), ([99], "outside"),
                                            (["Head", "Head"], "twice"), ([], "no joints"), ([1.5], "names or indices")])
 def test_bad_joints(spawned, joints, match):
     world, _, ids = spawned

@@ -28,7 +28,7 @@ def test_fk_matches_numpy_with_placement_and_scale():
     for i in range(n):
         want = placement[i] @ forward_kinematics(model.skeleton.parents, c["local_translation"][i],
                                                  c["local_rotation"][i], c["local_scale"][i])
-        np.testing.assert_allclose(c["model_matrices"][i], want, atol=1e-4, rtol=1e-5)
+        np.testing.assert_allclose(c["world_matrices"][i], want, atol=1e-4, rtol=1e-5)
 
 
 def test_single_joint_skeleton_and_several_roots():

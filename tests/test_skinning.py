@@ -34,7 +34,7 @@ def test_skinning_matches_numpy(influences):
     table, c = _posed(model, n, influences)
     skin_meshes(table)
     for i in range(n):
-        pos, nrm = skin(model.mesh, c["model_matrices"][i].astype(float))
+        pos, nrm = skin(model.mesh, c["world_matrices"][i].astype(float))
         np.testing.assert_allclose(c["vertices"][i], pos, atol=1e-4, rtol=1e-5)
         np.testing.assert_allclose(c["normals"][i], nrm, atol=1e-4)
 
@@ -145,7 +145,7 @@ def test_result_does_not_depend_on_the_row(monkeypatch, n):
         alone = World()
         alone.spawn(model, 1)
         t1 = alone.table(model)
-        t1.columns["model_matrices"][0] = c["model_matrices"][i]
+        t1.columns["world_matrices"][0] = c["world_matrices"][i]
         ways = {}
         for way in ("single", "block"):
             with monkeypatch.context() as m:
@@ -187,7 +187,7 @@ def test_every_influence_count_and_zero_weight_vertices(influences):
     local_to_model(table)
     skin_meshes(table)
     for i in (0, n - 1):
-        pos, nrm = skin(mesh, c["model_matrices"][i].astype(float))
+        pos, nrm = skin(mesh, c["world_matrices"][i].astype(float))
         np.testing.assert_allclose(c["vertices"][i], pos, atol=1e-4, rtol=1e-5)
         np.testing.assert_allclose(c["normals"][i], nrm, atol=1e-4)
     np.testing.assert_array_equal(c["vertices"][:n, 3], 0.0)
@@ -218,7 +218,7 @@ def test_every_row_matches_numpy_at_block_and_run_edges(monkeypatch, n, vertices
         if skip[i]:
             assert np.isnan(c["vertices"][i]).all()
             continue
-        pos, nrm = skin(model.mesh, c["model_matrices"][i].astype(float))
+        pos, nrm = skin(model.mesh, c["world_matrices"][i].astype(float))
         np.testing.assert_allclose(c["vertices"][i], pos, atol=1e-4, rtol=1e-5)
         np.testing.assert_allclose(c["normals"][i], nrm, atol=1e-4)
 
@@ -249,7 +249,7 @@ def test_result_does_not_depend_on_how_the_work_is_split(monkeypatch, n, stream)
         np.testing.assert_array_equal(v, results[0][0])
         np.testing.assert_array_equal(nrm, results[0][1])
     for i in range(n):
-        pos, normals = skin(model.mesh, c["model_matrices"][i].astype(float))
+        pos, normals = skin(model.mesh, c["world_matrices"][i].astype(float))
         np.testing.assert_allclose(results[0][0][i], pos, atol=1e-4, rtol=1e-5)
         np.testing.assert_allclose(results[0][1][i], normals, atol=1e-4)
 
@@ -273,7 +273,7 @@ def test_streaming_stores_give_the_same_result(monkeypatch, vertices, tail):
     assert not np.isnan(results[0][0][:n]).any()
     np.testing.assert_array_equal(results[0][0], results[1][0])
     np.testing.assert_array_equal(results[0][1], results[1][1])
-    pos, nrm = skin(model.mesh, table.columns["model_matrices"][n - 1].astype(float))
+    pos, nrm = skin(model.mesh, table.columns["world_matrices"][n - 1].astype(float))
     np.testing.assert_allclose(results[1][0][n - 1], pos, atol=1e-4, rtol=1e-5)
     np.testing.assert_allclose(results[1][1][n - 1], nrm, atol=1e-4)
 

@@ -106,7 +106,7 @@ def test_held_characters_move_with_their_placement():
             assert np.array_equal(b[due], fresh[due])
             scale = max(1.0, float(np.abs(fresh).max()))
             np.testing.assert_allclose(b[~due], fresh[~due], rtol=0, atol=2e-5 * scale)
-        for arr, name in zip(now, ("model_matrices", "vertices", "normals")):  # keep the moved pose
+        for arr, name in zip(now, ("world_matrices", "vertices", "normals")):  # keep the moved pose
             tb.columns[name][:n] = arr
         moved += int((~due).sum())
     assert moved > 2 * n
