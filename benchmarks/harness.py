@@ -137,7 +137,7 @@ def _memory(tables) -> dict:
     chars = sum(t.count for t in tables)
     for t in tables:
         rt = t.runtime
-        specs = column_specs(t.layers, rt.num_joints, rt.num_palette, rt.num_vertices)
+        specs = column_specs(t.layers, rt.num_joints, rt.num_vertices)
         row = {name: int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
                for name, (shape, dtype, _) in specs.items()}
         out_row = sum(row[k] for k in OUTPUT_COLUMNS)

@@ -9,7 +9,6 @@ ozz-animation's crowd sample.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from oslecs.errors import ApiError
 from oslecs.formats import load
 from oslecs.model import ROTATION, TRANSLATION, Clip, Model, Primitive, Skeleton, SkinnedMesh
 from oslecs.random import Uniform
+from oslecs.scene import default_asset_roots
 from oslecs.transforms import quat_from_axis_angle
 from oslecs.world import World
 
@@ -49,12 +49,9 @@ class Workload:
 
 
 def asset_root() -> Path | None:
-    """``$OSLECS_ASSETS`` or ``../shared/assets`` beside the checkout, when it exists."""
-    root = os.environ.get("OSLECS_ASSETS")
-    for base in ([Path(root)] if root else []) + [Path(__file__).resolve().parents[1].parent / "shared" / "assets"]:
-        if base.is_dir():
-            return base
-    return None
+    """The first asset root a scene would look in (``$OSLECS_ASSETS`` or ``../shared/assets``)
+    that is a folder, or None."""
+    return next((r for r in default_asset_roots() if r.is_dir()), None)
 
 
 def _asset(rel: str):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import sys
 from pathlib import Path
@@ -193,6 +194,8 @@ def _bench(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="oslecs", description="Animate and render crowds of skinned characters.")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="print the library's diagnostics on stderr (-vv: more)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     p = sub.add_parser("run", help="render a scene file to video",
                        description="Render a scene file (TOML) offscreen to MP4, GIF or PNG frames.",
@@ -260,6 +263,13 @@ def main(argv=None) -> int:
     if not getattr(args, "command", None):
         parser.print_help()
         return 2
+    log, handler = logging.getLogger("oslecs"), None
+    if args.verbose:  # the library's diagnostics (its loggers, not other libraries'): -v what, -vv detail
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(name)s: %(message)s"))
+        log.addHandler(handler)
+        level = log.level
+        log.setLevel(logging.INFO if args.verbose == 1 else logging.DEBUG)
     try:
         return args.func(args)
     except OslecsError as e:
@@ -274,3 +284,7 @@ def main(argv=None) -> int:
         print(f"oslecs {args.command}: internal error: {type(e).__name__}: {e} (set OSLECS_DEBUG=1 for the "
               f"traceback)", file=sys.stderr)
         return 1
+    finally:
+        if handler is not None:
+            log.removeHandler(handler)
+            log.setLevel(level)

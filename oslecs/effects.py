@@ -214,11 +214,6 @@ class EffectKind:
         if int(self.random_per_joint) < 0:
             raise ApiError(f"EffectKind {self.name!r}: random_per_joint must be >= 0")
 
-    @property
-    def param_width(self) -> int:
-        """Slots of the named parameters (the per-joint random numbers come after)."""
-        return sum(int(p.size) for p in self.params)
-
     def param_slices(self) -> dict:
         """name -> slice of the parameter row."""
         out, start = {}, 0

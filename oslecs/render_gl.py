@@ -6,6 +6,7 @@ OpenGL or pyrender is imported; with :mod:`oslecs.render` it is the only module 
 
 from __future__ import annotations
 
+import logging
 import ctypes
 import os
 import time
@@ -26,6 +27,8 @@ from pyrender.shader_program import ShaderProgram, ShaderProgramCache  # noqa: E
 
 from .errors import ApiError, FormatWarning  # noqa: E402
 from .model import Model  # noqa: E402
+
+_log = logging.getLogger(__name__)
 
 _F32 = 4
 RIM = 24  # vertices on the rim of a contact-shadow disc
@@ -387,6 +390,7 @@ def make_platform(width: int, height: int):
         raise ApiError(f"PYOPENGL_PLATFORM={name!r}: oslecs.render renders offscreen with 'egl' (or 'osmesa')")
     platform.init_context()
     platform.make_current()
+    _log.info("offscreen GL through %s: %s", name, GL.glGetString(GL.GL_RENDERER).decode(errors="replace"))
     return platform
 
 

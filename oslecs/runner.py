@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
 import time as _time
@@ -17,6 +18,8 @@ from .placement import UP_ROTATIONS, headings, placement_matrices, positions
 from .random import Choice, Normal, Uniform, draw_value, uniform01
 from .scene import Scene
 from .world import World
+
+_log = logging.getLogger(__name__)
 
 
 def _seed(*parts) -> int:
@@ -294,10 +297,6 @@ def parse_resolution(text: str):
     return w, h
 
 
-def _stderr(msg):
-    print(msg, file=sys.stderr)
-
-
 def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=False, effect_kinds=None) -> dict:
     """Render ``scene`` to its output (or ``out``); returns the timing summary (ms per frame)."""
     from .render import Renderer
@@ -317,6 +316,8 @@ def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=Fal
     t_build = _time.perf_counter()
     run = build(scene, effect_kinds)
     build_ms = (_time.perf_counter() - t_build) * 1e3
+    _log.info("%s: %d characters of %d models built in %.0f ms; frames %d to %d at %dx%d to %s", scene.path,
+              run.world.count(), len(run.world.models), build_ms, rng.start, rng.stop - 1, width, height, path)
     timings = {"animation": [], "rendering": [], "encoding": []}
     bar = None
     with Renderer(width, height, background=tuple(o["background"][:3]), ground=ground["enabled"],
@@ -326,7 +327,7 @@ def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=Fal
             renderer.set_tint(model, ids, rgb)
         with open_writer(path, fps=fps, size=(width, height)) as writer:
             if not quiet:
-                from tqdm import tqdm
+                from tqdm.auto import tqdm  # a widget in notebooks, a text bar in a terminal
 
                 bar = tqdm(total=len(rng), unit="frame", file=sys.stderr, dynamic_ncols=True, leave=True)
             try:

@@ -56,7 +56,7 @@ class Table:
 
     def _specs(self, layers: int) -> dict:
         rt = self.runtime
-        return column_specs(layers, rt.num_joints, rt.num_palette, rt.num_vertices)
+        return column_specs(layers, rt.num_joints, rt.num_vertices)
 
     def _allocate(self, capacity: int, layers: int) -> dict:
         # np.zeros: pages of unused capacity stay uncommitted; only non-zero initial values are written

@@ -8,9 +8,10 @@ from operator import is_
 import numpy as np
 
 
-def column_specs(layers: int, joints: int, palette: int, vertices: int) -> dict:
-    """name -> (shape after the instance axis, dtype, initial value; None: identity matrix)."""
-    j, v = joints, vertices  # palette: no per-row column any more (skinning keeps it in scratch)
+def column_specs(layers: int, joints: int, vertices: int) -> dict:
+    """name -> (shape after the instance axis, dtype, initial value; None: identity matrix). The
+    skinning palette has no column: the skinning kernel keeps it in its scratch."""
+    j, v = joints, vertices
     return {
         # clock and layers
         "layer_clip": ((layers,), np.int32, -1),
@@ -71,11 +72,11 @@ def aligned_zeros(shape, dtype, align: int = ALIGN) -> np.ndarray:
 
 
 @lru_cache(maxsize=256)
-def _checks(layers: int, joints: int, palette: int, vertices: int) -> dict:
+def _checks(layers: int, joints: int, vertices: int) -> dict:
     """name -> (shape, dtype) of :func:`column_specs`, once per table shape (``live`` runs per stage
     and frame)."""
     return {name: (shape, np.dtype(dtype)) for name, (shape, dtype, _) in
-            column_specs(layers, joints, palette, vertices).items()}
+            column_specs(layers, joints, vertices).items()}
 
 
 class Columns(dict):
@@ -162,7 +163,7 @@ def live(table, stage: str, *names):
         elif all(map(is_, map(columns.get, names), hit[3])):  # no Python frames
             return hit[4]
     rt = table.runtime
-    specs = _checks(columns["layer_clip"].shape[1], rt.num_joints, rt.num_palette, rt.num_vertices)
+    specs = _checks(columns["layer_clip"].shape[1], rt.num_joints, rt.num_vertices)
     arrays = []
     for name in names:
         arr = columns.get(name)

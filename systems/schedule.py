@@ -101,7 +101,7 @@ def check(stages=FRAME, given=BETWEEN_FRAMES) -> list:
     """Problems of a stage order, as sentences: a column that is not one, or table state that no
     earlier stage (nor ``given``, the state set before the stages run) writes. Every column is
     written when a row is spawned, so any column may be read."""
-    columns = set(column_specs(1, 1, 1, 1))
+    columns = set(column_specs(1, 1, 1))
     have = set(given)
     problems = []
     for s in stages:

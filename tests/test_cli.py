@@ -49,3 +49,11 @@ def test_python_dash_m_and_help():
     assert done.returncode == 0 and "example:" in done.stdout
     done = subprocess.run([sys.executable, "-m", "oslecs"], capture_output=True, text=True)
     assert done.returncode == 2 and "info" in done.stdout
+
+
+def test_verbose_prints_the_librarys_diagnostics_and_only_then(capsys):
+    path = str(asset("gltf/khronos/Fox.glb"))
+    assert main(["-vv", "info", path, "--brief"]) == 0
+    assert f"oslecs.formats: loaded {path} in " in capsys.readouterr().err
+    assert main(["info", path, "--brief"]) == 0  # the handler went with the call
+    assert "oslecs.formats" not in capsys.readouterr().err

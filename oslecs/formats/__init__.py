@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import importlib
+import logging
 import os
+import time
 from pathlib import Path
 
 from ..errors import FormatError
+
+_log = logging.getLogger(__name__)
 
 #: Extension (lower case, with the dot) -> "module:function" of its loader. A loader takes the
 #: path and keyword options and returns an :class:`oslecs.Model`.
@@ -52,4 +56,7 @@ def load(path, **options):
         raise FormatError(path, f"unknown file type {ext or '(no extension)'!r}; supported: "
                                 f"{', '.join(sorted(LOADERS))}")
     module, func = target.split(":")
-    return getattr(importlib.import_module(module), func)(path, **options)
+    start = time.perf_counter()
+    model = getattr(importlib.import_module(module), func)(path, **options)
+    _log.debug("loaded %s in %.0f ms: %r", path, (time.perf_counter() - start) * 1e3, model)
+    return model
