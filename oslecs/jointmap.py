@@ -24,11 +24,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .body import ROLES, Profile, body_frame
+# the names a joint map is made of stay importable from here, as before (SIDES, NameInfo, humanoid_profile)
+from .body import ROLES, SIDES, Profile, body_frame  # noqa: F401
 from .errors import ApiError
-from .joint_names import name_roles, normalize_name
+from .joint_names import NameInfo, name_roles, normalize_name  # noqa: F401
 from .model import Model, Skeleton
-from .profile import model_profile
+from .profile import humanoid_profile, model_profile  # noqa: F401
 from .table import sample_world
 
 #: Pairs with a confidence below this are flagged as doubtful.

@@ -75,7 +75,7 @@ import numpy as np
 
 from .body import SIDES, body_frame
 from .errors import ApiError
-from .jointmap import axes_rotation, prepare_map, reference_pose
+from .jointmap import JointMap, auto_map, axes_rotation, prepare_map, reference_pose  # noqa: F401  (the map's API)
 from .model import ROTATION, TRANSLATION, Clip, Model, with_clip  # noqa: F401  (with_clip: the usual next step)
 from .retarget_feet import FeetMixin
 from .retarget_math import _continuous, _directions, _fit, _fk, _hips_local, _rotations, _spread, bone_end, leg_length
