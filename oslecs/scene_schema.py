@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
-from .props import PROCEDURAL_PROPS
+from systems.blending import BLEND_MODES as _BLEND
+from systems.clock import MODES as _CLOCK
+
 from .errors import did_you_mean
+from .props import PROCEDURAL_PROPS
 from .schema import Problem, Table, boolean, custom, list_of, number, show, string, vector
 
 PLACEMENTS = ("grid", "random", "disc", "line", "path", "list")
-BLEND_MODES = ("blend", "override", "additive")
-LOOP_MODES = ("loop", "once", "pingpong")
+BLEND_MODES = tuple(_BLEND)  # the stages' own vocabularies: what the World accepts
+LOOP_MODES = tuple(_CLOCK)
 UP_AXES = ("+Y", "+Z", "-Y", "-Z", "+X", "-X")
 
 

@@ -7,12 +7,12 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from oslecs.model import CUBICSPLINE, STEP
+
 from ._quat import JIT, slerp
 from .columns import live
 from .pose_sharing import pose_rows
 from .update_rate import ALL_ROWS, row_count, row_of
-
-_STEP, _LINEAR, _CUBIC = 0, 1, 2
 
 
 def sample_clips(table, dt: float = 0.0) -> None:
@@ -69,7 +69,7 @@ def _sample_vector(out, i, layer, j, width, times, values, k0, k, s, v0, interp,
     """``out[i, layer, j]``: the track whose keys start at ``times[k0]`` and ``values[v0]``, between
     keys ``k`` and ``k + 1`` at fraction ``s`` (:func:`_segment`). Indexed in place (a view per
     channel cost a reference count increment and decrement, out-of-line calls)."""
-    if interp == _CUBIC:
+    if interp == CUBICSPLINE:
         a = v0 + 3 * k + 1
         if s == 0.0:
             for d in range(width):
@@ -99,7 +99,7 @@ def _sample_vector(out, i, layer, j, width, times, values, k0, k, s, v0, interp,
                 out[i, layer, j, 3] = 1.0
         return
     a = v0 + k
-    if s == 0.0 or interp == _STEP:
+    if s == 0.0 or interp == STEP:
         for d in range(width):
             out[i, layer, j, d] = values[a, d]
     elif is_rotation:
