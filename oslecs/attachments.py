@@ -23,6 +23,7 @@ where they were (their last placement) and keep playing; despawn them too if the
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from numba import njit, prange
 
 from systems.schedule import REPOSE
@@ -104,7 +105,8 @@ def _place(parent_matrices, parent_rows, joints, offsets, prop_rows, placement):
 class AttachmentControl:
     """Methods of :class:`oslecs.World` that attach props to joints (mixed into World)."""
 
-    def attach(self, prop_ids, parent_ids, joint, offset=None):
+    def attach(self, prop_ids: ArrayLike, parent_ids: ArrayLike, joint: str | int,
+               offset: ArrayLike | None = None) -> AttachmentGroup | None:
         """Attach the characters ``prop_ids`` rigidly to joint ``joint`` of ``parent_ids``.
 
         Parameters
@@ -148,7 +150,7 @@ class AttachmentControl:
         self._repose(prop_model)
         return group
 
-    def detach(self, prop_ids) -> None:
+    def detach(self, prop_ids: ArrayLike) -> None:
         """Detach the props ``prop_ids``: they stay where they are now and no longer follow a joint."""
         props = self._check_ids(prop_ids)
         attached = self.parent_of(props) >= 0
@@ -156,7 +158,7 @@ class AttachmentControl:
             raise ApiError(f"detach: entity {int(props[~attached][0])} is not attached to anything")
         self._remove_attachments(props)
 
-    def parent_of(self, ids) -> np.ndarray:
+    def parent_of(self, ids: ArrayLike) -> np.ndarray:
         """``(n,) int64`` entity each of ``ids`` is attached to, or -1 where it is not attached."""
         ids = self._check_ids(ids)
         out = np.full(len(ids), -1, np.int64)

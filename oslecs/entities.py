@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ApiError
 
@@ -40,14 +41,14 @@ class Entities:
         self.row[ids] = np.arange(start, start + count)
         return ids
 
-    def alive(self, ids) -> np.ndarray:
+    def alive(self, ids: ArrayLike) -> np.ndarray:
         """``(n,) bool``: which of the integer ``ids`` are live entities (never spawned: False)."""
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         out = (ids >= 0) & (ids < self.next_id)
         out[out] = self.slot[ids[out]] >= 0
         return out
 
-    def check(self, ids, unique: bool = True) -> np.ndarray:
+    def check(self, ids: ArrayLike, unique: bool = True) -> np.ndarray:
         """``ids`` as ``(n,) int64`` live entity ids (each once, with ``unique``); ApiError naming
         the first bad one."""
         ids = np.asarray(ids)
@@ -65,6 +66,6 @@ class Entities:
             raise ApiError("ids: an entity is listed twice")
         return ids
 
-    def kill(self, ids) -> None:
+    def kill(self, ids: np.ndarray) -> None:
         """Mark live ``ids`` dead."""
         self.slot[ids] = -1

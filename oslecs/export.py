@@ -71,7 +71,7 @@ def _bvh_name(name: str, j: int) -> str:
     return s or f"joint{j}"
 
 
-def save_bvh(model: Model, clip, path, *, fps: float | None = None) -> Path:
+def save_bvh(model: Model, clip: Clip, path: str | os.PathLike, *, fps: float | None = None) -> Path:
     """Write ``clip`` (a Clip of ``model`` or a clip name) as a BVH of ``model``'s skeleton.
 
     Frames are the clip's key times when they are evenly spaced, else ``fps`` (default 30)
@@ -168,7 +168,7 @@ def _read_glb(path: Path):
     return doc, binary
 
 
-def save_gltf_animation(model: Model, clip, path) -> Path:
+def save_gltf_animation(model: Model, clip: Clip, path: str | os.PathLike) -> Path:
     """Copy the ``.glb`` ``model`` was loaded from to ``path``, with ``clip`` appended as an animation.
 
     Raises ApiError when the model did not come from a ``.glb`` file.

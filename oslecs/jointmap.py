@@ -232,7 +232,8 @@ def _mapped_above(parents, j, mapped, default=None):
     return default
 
 
-def auto_map(source, target, overrides=None, *, source_clip: str | None = None) -> JointMap:
+def auto_map(source: Model | Skeleton, target: Model | Skeleton, overrides: dict | None = None, *,
+             source_clip: str | None = None) -> JointMap:
     """Map every joint of ``target`` to a joint of ``source`` or to none (see the module doc).
 
     ``source`` and ``target`` are Models (preferred: their skin weights, up axis and clips help)

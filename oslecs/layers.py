@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from systems.blending import BLEND_MODES
 from systems.clock import MAX_SYNC_GROUPS, MODES
@@ -76,8 +77,9 @@ class LayerControl:
             table.reserve(table.capacity, int(layer) + 1)
         return int(layer)
 
-    def set_layer(self, ids, layer: int, *, clip=..., time=None, speed=None, weight=None, mode=None, blend=None,
-                  mask=..., sync=..., reference_time=None) -> None:
+    def set_layer(self, ids: ArrayLike, layer: int, *, clip=..., time: ArrayLike | None = None,
+                  speed: ArrayLike | None = None, weight: ArrayLike | None = None, mode: str | None = None,
+                  blend: str | None = None, mask=..., sync=..., reference_time: float | None = None) -> None:
         """Set fields of layer ``layer`` of the characters ``ids`` (all of one model).
 
         Parameters left out keep their values. ``clip=None`` empties the layer; ``mask=None``
@@ -126,7 +128,7 @@ class LayerControl:
         elif clip is not ...:
             c["layer_reference"][rows, layer] = -1
 
-    def blend_by(self, ids, value, layers, points) -> np.ndarray:
+    def blend_by(self, ids: ArrayLike, value: ArrayLike, layers, points) -> np.ndarray:
         """Set the weights of ``layers`` from a 1-D blend space (:func:`blend1d`); returns them.
 
         ``world.blend_by(ids, speed, layers=[0, 1], points=[1.0, 3.0])`` blends walk (layer 0)
@@ -142,7 +144,7 @@ class LayerControl:
             self.set_layer(ids, layer, weight=weights[:, k])
         return weights
 
-    def layer_state(self, ids, layer: int) -> dict:
+    def layer_state(self, ids: ArrayLike, layer: int) -> dict:
         """Current clip names, times, speeds, weights and fade rates of one layer, for inspection."""
         ids, table, rows = self._one_model(ids, "layer_state")
         if table is None or layer >= table.layers:
@@ -159,7 +161,8 @@ class LayerControl:
             "fade_rate": c["layer_fade_rate"][rows, layer].copy(),
         }
 
-    def crossfade(self, ids, clip: str, duration: float, *, layer: int = 0, time=None, speed=None) -> None:
+    def crossfade(self, ids: ArrayLike, clip: str, duration: float, *, layer: int = 0, time: ArrayLike | None = None,
+                  speed: ArrayLike | None = None) -> None:
         """Fade layer ``layer`` of ``ids`` from its clip to ``clip`` over ``duration`` seconds.
 
         The outgoing clip keeps playing on a free layer while its weight falls to 0 (then that
@@ -208,8 +211,9 @@ class LayerControl:
         if speed is not None:
             c["layer_speed"][rows, layer] = per_instance(speed, len(ids), "speed", np.float32)
 
-    def play(self, ids, clip: str, *, mask=None, blend: str = "override", weight=1.0, speed=1.0, fade_in=0.2,
-             fade_out=0.2, layer: int | None = None) -> int:
+    def play(self, ids: ArrayLike, clip: str, *, mask: JointMask | None = None, blend: str = "override",
+             weight: float = 1.0, speed: float = 1.0, fade_in: float = 0.2, fade_out: float = 0.2,
+             layer: int | None = None) -> int:
         """Trigger a one-shot action (a wave) on a free layer of ``ids``; returns the layer used.
 
         The clip plays once from its start, fading in over ``fade_in`` seconds and out over the

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 
+from typing import Iterable
+
 import numpy as np
 
 from .errors import ApiError
@@ -41,7 +43,8 @@ class JointMask:
         return (self.skeleton.num_joints, self.weights.tobytes())
 
     @classmethod
-    def joints(cls, skeleton: Skeleton, names, weight: float = 1.0, name: str | None = None) -> "JointMask":
+    def joints(cls, skeleton: Skeleton, names: Iterable[str | int], weight: float = 1.0,
+               name: str | None = None) -> "JointMask":
         """``weight`` on the listed joints (names or indices), 0 elsewhere."""
         w = np.zeros(skeleton.num_joints)
         for n in names:
@@ -49,7 +52,7 @@ class JointMask:
         return cls(skeleton, w, name or "joints")
 
     @classmethod
-    def subtree(cls, skeleton: Skeleton, root, weight: float = 1.0, include_root: bool = True,
+    def subtree(cls, skeleton: Skeleton, root: str | int, weight: float = 1.0, include_root: bool = True,
                 name: str | None = None) -> "JointMask":
         """``weight`` on ``root`` (unless ``include_root`` is False) and everything below it."""
         j = skeleton.joint(root, 'mask')
@@ -60,7 +63,7 @@ class JointMask:
         return cls(skeleton, w, name or f"subtree({skeleton.names[j]})")
 
     @classmethod
-    def from_clip(cls, skeleton: Skeleton, clip: Clip, channels=("translation", "rotation", "scale"),
+    def from_clip(cls, skeleton: Skeleton, clip: Clip, channels: Iterable[str] = ("translation", "rotation", "scale"),
                   name: str | None = None) -> "JointMask":
         """1 on the joints ``clip`` animates, 0 elsewhere.
 

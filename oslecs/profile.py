@@ -70,7 +70,7 @@ def humanoid_profile(skeleton: Skeleton, positions=None, up_hint: str | None = N
     return _finish(rig, parse, up_hint, reference, reference_clip)
 
 
-def model_profile(obj, clip: str | None = None) -> Profile:
+def model_profile(obj: Model | Skeleton, clip: str | None = None) -> Profile:
     """The profile of a Model (its deforming joints; the rest pose, or ``clip``'s first frame
     (else its first clip's) when that reads better as a standing figure) or of a Skeleton."""
     if isinstance(obj, Skeleton):

@@ -24,6 +24,7 @@ import zlib
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ApiError
 
@@ -59,7 +60,7 @@ def _seed(seed) -> int:
     return int(seed)
 
 
-def uniform01(seed: int, stream: str, keys, component: int = 0) -> np.ndarray:
+def uniform01(seed: int, stream: str, keys: ArrayLike, component: int = 0) -> np.ndarray:
     """``(len(keys),) float64`` uniform numbers in ``[0, 1)``, one per key (53 random bits each)."""
     keys = _as_u64(np.asarray(keys).reshape(-1))
     with np.errstate(over="ignore"):
@@ -179,7 +180,7 @@ class Constant(Distribution):
         return np.full(np.asarray(keys).reshape(-1).shape[0], self.v)
 
 
-def draw_value(value, seed: int, stream: str, keys, size: int = 1) -> np.ndarray:
+def draw_value(value, seed: int, stream: str, keys: ArrayLike, size: int = 1) -> np.ndarray:
     """Per-character values ``(m, size) float64`` of a parameter given as any accepted form.
 
     ``value`` is a number; a :class:`Distribution`; for ``size == 1`` an ``(m,)`` array; for

@@ -101,7 +101,8 @@ def _key_times(clip: Clip, fps) -> np.ndarray:
     return times if len(times) else np.zeros(1)
 
 
-def retarget(source: Model, clip_name: str, target: Model, joint_map=None, *, name: str | None = None,
+def retarget(source: Model, clip_name: str, target: Model, joint_map: JointMap | dict | None = None, *,
+             name: str | None = None,
              fps: float | None = None, children: str = "fit", spread: bool = False, ground: bool = True,
              plant_feet: bool = True, check: bool = True, strict: bool = False) -> Clip:
     """Retarget ``source``'s clip ``clip_name`` onto ``target``'s skeleton (method: module doc).

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import sys
 import time as _time
 import zlib
@@ -297,7 +298,8 @@ def parse_resolution(text: str):
     return w, h
 
 
-def run_scene(scene: Scene, *, out=None, frames=None, resolution=None, quiet=False, effect_kinds=None) -> dict:
+def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tuple[int, int] | None = None,
+              resolution: tuple[int, int] | None = None, quiet: bool = False, effect_kinds: dict | None = None) -> dict:
     """Render ``scene`` to its output (or ``out``); returns the timing summary (ms per frame)."""
     from .render import Renderer
     from .video import open_writer

@@ -142,7 +142,7 @@ def resolve_asset(relpath: str, scene_dir: Path, roots: list) -> tuple[Path | No
     return None, tried
 
 
-def read_scene(path, *, assets=None, load_models: bool = True) -> Scene:
+def read_scene(path: str | os.PathLike, *, assets: str | os.PathLike | None = None, load_models: bool = True) -> Scene:
     """Parse and validate a scene file; raises :class:`SceneError` listing every problem."""
     path = Path(path)
     if not path.is_file():

@@ -7,6 +7,7 @@ import dataclasses
 import time
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from systems.clock import MODES
 from systems.columns import Columns, column_specs
@@ -91,7 +92,8 @@ class Table:
         entity[:n] = self.entity[:n]
         self.columns, self.entity, self.capacity, self.layers = new, entity, capacity, layers
 
-    def append(self, ids, clip_id: int, times, speeds, weights, mode_id: int, placements) -> tuple[int, int]:
+    def append(self, ids: np.ndarray, clip_id: int, times: ArrayLike, speeds: ArrayLike, weights: ArrayLike,
+               mode_id: int, placements: ArrayLike) -> tuple[int, int]:
         """New rows ``start:stop`` for entities ``ids`` ((n,) int64) at their initial values, layer 0
         playing ``clip_id`` (``times``, ``speeds``, ``weights``: (n,) or scalars) placed at
         ``placements`` ((n, 4, 4)); returns ``(start, stop)``. The rows are not posed (:meth:`pose`)."""
@@ -135,7 +137,7 @@ class TableView:
         self.entity = None
 
 
-def run_frame(table, dt: float, stages=FRAME, timings: dict | None = None) -> None:
+def run_frame(table: Table | TableView, dt: float, stages: tuple = FRAME, timings: dict | None = None) -> None:
     """Every stage of ``stages`` (the frame, :data:`systems.schedule.FRAME`), in order, over
     ``table``; with ``timings``, each stage's seconds are added to ``timings[name]``."""
     if timings is None:
@@ -157,7 +159,7 @@ def skeleton_only(model: Model) -> Model:
     return dataclasses.replace(model, mesh=mesh, metadata={})
 
 
-def sample_world(model: Model, clip: str, times) -> np.ndarray:
+def sample_world(model: Model, clip: str, times: ArrayLike) -> np.ndarray:
     """``(F, J, 4, 4) float64`` world matrices of ``model`` playing ``clip`` at each time (seconds),
     through the crowd's own frame (one row per time, clock stopped, played once)."""
     times = np.asarray(times, dtype=np.float64).reshape(-1)

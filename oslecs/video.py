@@ -286,7 +286,7 @@ _WRITERS = {".mp4": Mp4Writer, ".m4v": Mp4Writer, ".gif": GifWriter, "": PngSequ
 WRITER_EXTENSIONS = tuple(_WRITERS)
 
 
-def open_writer(path, *, fps: float = 30.0, **options) -> FrameWriter:
+def open_writer(path: str | os.PathLike, *, fps: float = 30.0, **options) -> FrameWriter:
     """The writer for ``path`` by extension: ``.mp4`` (H.264), ``.gif``, or no extension (a PNG folder)."""
     suffix = Path(os.fspath(path)).suffix.lower()
     kind = _WRITERS.get(suffix)

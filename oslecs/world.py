@@ -5,7 +5,10 @@ from __future__ import annotations
 import math
 import time
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from systems.pose_sharing import shared_count
 from systems.schedule import FRAME
@@ -16,6 +19,9 @@ from .errors import ApiError
 from .layers import LayerControl, per_instance
 from .model import Model
 from .table import Table, run_frame
+
+if TYPE_CHECKING:
+    from .effects import EffectGroup, EffectKind
 
 
 class World(LayerControl, AttachmentControl):
@@ -75,17 +81,17 @@ class World(LayerControl, AttachmentControl):
         t = self.table(model)
         return t.entity[: t.count].copy()
 
-    def alive(self, ids) -> np.ndarray:
+    def alive(self, ids: ArrayLike) -> np.ndarray:
         """``(n,) bool``: which of the integer ``ids`` are characters of this world now (a despawned
         or never-spawned id: False)."""
         return self._entities.alive(ids)
 
-    def rows(self, ids) -> np.ndarray:
+    def rows(self, ids: ArrayLike) -> np.ndarray:
         """``(n,) int64``: each character's row in its model's arrays (:meth:`vertices`,
         :meth:`joint_world_matrices`, ...); rows change when characters are despawned."""
         return self._entities.row[self._entities.check(ids, unique=False)]
 
-    def move(self, ids, offsets) -> None:
+    def move(self, ids: ArrayLike, offsets: ArrayLike) -> None:
         """Translate characters in the world: ``offsets`` (3,) or (n, 3), added to each placement's
         translation (takes effect at the next :meth:`step`)."""
         ids = self._check_ids(ids)
@@ -101,8 +107,9 @@ class World(LayerControl, AttachmentControl):
             place[self._entities.row[ids[sel]], :3, 3] += off[sel].astype(np.float32)
 
     # -- structural changes ------------------------------------------------------------------
-    def spawn(self, model: Model, count: int = 1, *, clip=None, time=0.0, speed=1.0, mode="loop",
-              weight=1.0, placement=None) -> np.ndarray:
+    def spawn(self, model: Model, count: int = 1, *, clip: str | None = None, time: ArrayLike = 0.0,
+              speed: ArrayLike = 1.0, mode: str = "loop", weight: ArrayLike = 1.0,
+              placement: ArrayLike | None = None) -> np.ndarray:
         """Add ``count`` characters of ``model``; returns their entity ids ``(count,) int64``.
 
         Parameters
@@ -135,7 +142,7 @@ class World(LayerControl, AttachmentControl):
         table.pose(start, stop)
         return ids
 
-    def despawn(self, ids) -> None:
+    def despawn(self, ids: ArrayLike) -> None:
         """Remove characters; rows are compacted (the last rows move into the holes).
 
         Attachments of a removed prop go with it; the props of a removed parent are detached and
@@ -201,7 +208,7 @@ class World(LayerControl, AttachmentControl):
             self._effect_kinds = dict(BUILTIN_EFFECTS)
         return self._effect_kinds
 
-    def register_effect(self, kind) -> None:
+    def register_effect(self, kind: EffectKind) -> None:
         """Make a user effect kind (:class:`oslecs.effects.EffectKind`) usable by name."""
         from .effects import EffectKind
 
@@ -209,7 +216,8 @@ class World(LayerControl, AttachmentControl):
             raise ApiError(f"register_effect: expected an oslecs.effects.EffectKind, got {type(kind).__name__}")
         self.effect_kinds()[kind.name] = kind
 
-    def add_effect(self, ids, kind, joints=None, *, seed=0, keys=None, **params):
+    def add_effect(self, ids: ArrayLike, kind: str | EffectKind, joints=None, *, seed: int = 0,
+                   keys: ArrayLike | None = None, **params) -> EffectGroup:
         """Attach an effect to the characters ``ids`` (all of one model); see :mod:`oslecs.effects`.
 
         ``kind`` is a name (built-in or registered) or an EffectKind; ``joints`` the joint names
@@ -233,7 +241,7 @@ class World(LayerControl, AttachmentControl):
         table.effects.append(group)
         return group
 
-    def remove_effect(self, group) -> None:
+    def remove_effect(self, group: EffectGroup) -> None:
         """Detach an effect group returned by :meth:`add_effect`."""
         for table in self._table_list:
             if any(g is group for g in table.effects):
@@ -241,7 +249,7 @@ class World(LayerControl, AttachmentControl):
                 return
         raise ApiError("remove_effect: that effect group is not in this world")
 
-    def set_skinning(self, ids, enabled) -> None:
+    def set_skinning(self, ids: ArrayLike, enabled: ArrayLike) -> None:
         """Turn skinning on or off per character (e.g. off for characters that will not be drawn).
 
         A character with skinning off keeps the vertices and normals of its last skinned frame;
@@ -251,7 +259,7 @@ class World(LayerControl, AttachmentControl):
         ids = self._check_ids(ids)
         self._set_per_character(ids, "skin_enabled", np.broadcast_to(np.asarray(enabled, dtype=bool), ids.shape))
 
-    def set_update_rate(self, ids, every) -> None:
+    def set_update_rate(self, ids: ArrayLike, every: ArrayLike) -> None:
         """Animate characters only every ``every``-th frame (update-rate optimisation, e.g. for far
         or off-screen characters); ``every`` is an integer >= 1 or one per id (1: every frame).
 
@@ -273,7 +281,8 @@ class World(LayerControl, AttachmentControl):
             if not table.reduced_rate:
                 table.columns["update_due"][: table.count] = 1  # every row due from now on
 
-    def set_update_rate_by_distance(self, eye, distances, every, model: Model | None = None) -> None:
+    def set_update_rate_by_distance(self, eye: ArrayLike, distances: ArrayLike, every: ArrayLike,
+                                    model: Model | None = None) -> None:
         """Rates by distance from ``eye`` (a point, world units) to each character's placement origin:
         ``every[k]`` closer than ``distances[k]`` (ascending), ``every[-1]`` beyond the last; for every
         character, or ``model``'s only. Cheap enough to call every frame with a moving camera.
@@ -304,7 +313,7 @@ class World(LayerControl, AttachmentControl):
                 out.append((table.entity[:n], bands[np.searchsorted(d, far, side="right")]))
         return out
 
-    def set_pose_sharing(self, ids, step) -> None:
+    def set_pose_sharing(self, ids: ArrayLike, step: ArrayLike) -> None:
         """Let characters share poses (animation sharing, e.g. for a crowd far away): ``step`` is a
         time quantum in seconds (> 0, at most 60), one or one per id; 0 turns sharing off.
 
@@ -326,7 +335,8 @@ class World(LayerControl, AttachmentControl):
             table.pose_sharing = bool(np.any(table.columns["share_step"][: table.count] > 0))
             table.shared = None
 
-    def set_pose_sharing_by_distance(self, eye, distances, step, model: Model | None = None) -> None:
+    def set_pose_sharing_by_distance(self, eye: ArrayLike, distances: ArrayLike, step: ArrayLike,
+                                     model: Model | None = None) -> None:
         """Pose-sharing steps by distance from ``eye``, as :meth:`set_update_rate_by_distance` sets
         rates: ``step[k]`` seconds closer than ``distances[k]``, ``step[-1]`` beyond the last (0: not shared).
 

@@ -7,8 +7,12 @@ import logging
 import os
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import FormatError
+
+if TYPE_CHECKING:
+    from ..model import Model
 
 _log = logging.getLogger(__name__)
 
@@ -23,7 +27,7 @@ LOADERS = {
 }
 
 
-def check_readable(path) -> Path:
+def check_readable(path: str | os.PathLike) -> Path:
     """The path as a Path, or a FormatError saying why it cannot be read as a file."""
     path = Path(os.fspath(path))
     if not path.exists():
@@ -35,7 +39,7 @@ def check_readable(path) -> Path:
     return path
 
 
-def read_text(path) -> tuple[Path, str]:
+def read_text(path: str | os.PathLike) -> tuple[Path, str]:
     """Read a text format's file; bad encodings become a FormatError."""
     path = check_readable(path)
     data = path.read_bytes()
@@ -47,7 +51,7 @@ def read_text(path) -> tuple[Path, str]:
         return path, data.decode("latin-1")
 
 
-def load(path, **options):
+def load(path: str | os.PathLike, **options) -> Model:
     """Load any supported file by its extension (see :data:`LOADERS`)."""
     path = check_readable(path)
     ext = path.suffix.lower()

@@ -13,6 +13,7 @@ hips' rest height).
 from __future__ import annotations
 
 import math
+import os
 import re
 import warnings
 from itertools import chain
@@ -244,7 +245,7 @@ def _continuous(q):
     return q
 
 
-def load(path, **options) -> Model:
+def load(path: str | os.PathLike, **options) -> Model:
     """Load a ``.bvh`` file as a :class:`~oslecs.Model` with one clip named after the file stem.
 
     Position channels add to the joint's OFFSET; rotation channels multiply in the order written

@@ -19,6 +19,7 @@ Mapping onto the asset model:
 from __future__ import annotations
 
 import json
+import os
 import struct
 import warnings
 from pathlib import Path
@@ -585,7 +586,7 @@ def _sampler(path, acc, sampler, channel, where):
 
 
 # --------------------------------------------------------------------------------------------- load
-def load(path, **options) -> Model:
+def load(path: str | os.PathLike, **options) -> Model:
     """Load a ``.gltf`` / ``.glb`` file as a :class:`~oslecs.model.Model` (see the module doc).
 
     Option ``reader``: ``"json"`` (default, a direct view of the JSON) or ``"pygltflib"`` (the

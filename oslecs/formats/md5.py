@@ -590,7 +590,7 @@ def _skinned_mesh(mf: MeshFile, world: np.ndarray):
     return mesh, tuple(b.index for b in blocks)
 
 
-def load(path, *, anims=None, **options) -> Model:
+def load(path: str | os.PathLike, *, anims=None, **options) -> Model:
     """Load a ``.md5mesh`` (with its animations) or a lone ``.md5anim`` (skeleton + bone mesh).
 
     Parameters
