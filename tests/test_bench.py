@@ -215,13 +215,10 @@ def test_bench_rejects_counts_out_of_range_and_writes_nothing(tmp_path, capsys, 
 
 
 def _fused_prototype():
-    import importlib.util
+    # imported once for both tests: its kernels are compiled without a cache, once per process
+    from benchmarks import bench_fused_frame
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_fused_frame.py"
-    spec = importlib.util.spec_from_file_location("bench_fused_frame", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return bench_fused_frame
 
 
 def test_the_fused_frame_prototype_gives_the_stages_results_bit_for_bit():
