@@ -180,6 +180,25 @@ class Constant(Distribution):
         return np.full(np.asarray(keys).reshape(-1).shape[0], self.v)
 
 
+@dataclass(frozen=True)
+class Pick:
+    """One of ``items`` of any kind (clip names, colours) per character, with probabilities
+    proportional to ``weights`` (equal by default): a :class:`Choice` of their indices."""
+
+    items: tuple
+    weights: tuple | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "items", tuple(self.items))
+        index = Choice(tuple(range(len(self.items))), weights=self.weights)  # checks both
+        object.__setattr__(self, "weights", index.weights)
+
+    def draw(self, seed: int, stream: str, keys: ArrayLike) -> list:
+        """The item of each key (a list, in key order)."""
+        idx = Choice(tuple(range(len(self.items))), weights=self.weights).draw(seed, stream, keys)
+        return [self.items[int(k)] for k in idx]
+
+
 def draw_value(value, seed: int, stream: str, keys: ArrayLike, size: int = 1) -> np.ndarray:
     """Per-character values ``(m, size) float64`` of a parameter given as any accepted form.
 

@@ -14,9 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ApiError
-from .masks import JointMask
 from .placement import UP_ROTATIONS, headings, placement_matrices, positions
-from .random import Choice, Normal, Uniform, draw_value, uniform01
+from .random import Pick, draw_value, uniform01
 from .scene import Scene
 from .world import World
 
@@ -27,28 +26,10 @@ def _seed(*parts) -> int:
     return zlib.crc32(repr(parts).encode()) & 0x7FFFFFFF
 
 
-def distribution(spec):
-    """A scene value (number or validated distribution dict) as a number or an oslecs.random distribution."""
-    if spec is None or isinstance(spec, (int, float, list)):
-        return spec
-    kind, args = spec["kind"], spec["args"]
-    if kind == "uniform":
-        return Uniform(*args)
-    if kind == "normal":
-        return Normal(args[0], args[1], clip=tuple(spec["clip"]) if spec.get("clip") else None)
-    return Choice(args, weights=spec.get("weights"))
-
-
-def draw(spec, seed, stream, keys) -> np.ndarray:
-    """Per-character values ``(n,)`` of a scene number/distribution."""
-    return draw_value(distribution(spec), seed, stream, keys)[:, 0]
-
-
-def _choose(spec, seed, stream, keys) -> list:
-    """Per-character picks of a {choice = [...]} over arbitrary items (clip names, colours)."""
-    items = spec["args"]
-    idx = Choice(tuple(range(len(items))), weights=spec.get("weights")).draw(seed, stream, keys)
-    return [items[int(k)] for k in idx]
+def draw(value, seed, stream, keys) -> np.ndarray:
+    """Per-character values ``(n,)`` of a scene number or distribution (as validated: a float or
+    an oslecs.random distribution)."""
+    return draw_value(value, seed, stream, keys)[:, 0]
 
 
 @dataclass
@@ -110,14 +91,7 @@ class Run:
 
 
 def _mask(model, spec, clip_name):
-    if spec is None:
-        return None
-    sk = model.skeleton
-    if spec["kind"] == "clip":
-        return JointMask.from_clip(sk, model.clips[clip_name])
-    if spec["kind"] == "subtree":
-        return JointMask.subtree(sk, spec["root"], weight=spec["weight"], include_root=spec["include_root"])
-    return JointMask.joints(sk, spec["joints"], weight=spec["weight"])
+    return None if spec is None else spec.build(model, clip_name)
 
 
 def attachment_offset(spec: dict, carrier_scale: float, prop_scale: float, prop_up: str) -> np.ndarray:
@@ -179,8 +153,8 @@ def build(scene: Scene, effect_kinds=None) -> Run:
         head = headings(g["facing"], g["placement"], pos, seed, keys)
         place = placement_matrices(pos, head, mspec["scale"], mspec["up"])
         all_pos.append(pos)
-        if isinstance(g["clip"], dict):
-            clips = _choose(g["clip"], seed, "clip", keys)
+        if isinstance(g["clip"], Pick):
+            clips = g["clip"].draw(seed, "clip", keys)
         else:
             clips = [g["clip"]] * n
         ids = world.spawn(model, n, clip=None, time=draw(g["time"], seed, "time", keys),
@@ -216,12 +190,12 @@ def build(scene: Scene, effect_kinds=None) -> Run:
                 from .effects import subtree
 
                 joints = subtree(model.skeleton, eff["subtree"])
-            params = {name: distribution(v) for name, v in eff["params"].items()}
+            params = dict(eff["params"])
             eseed = eff["seed"] if eff["seed"] is not None else _seed(seed, "effect", k)
             world.add_effect(ids, eff["kind"], joints, seed=eseed, keys=keys, **params)
         base = np.asarray(mspec["tint"] or [1.0, 1.0, 1.0])[:3]
-        if isinstance(g["tint"], dict):
-            rgb = np.asarray(_choose(g["tint"], seed, "tint", keys), dtype=np.float64)[:, :3] * base
+        if isinstance(g["tint"], Pick):
+            rgb = np.asarray(g["tint"].draw(seed, "tint", keys), dtype=np.float64)[:, :3] * base
         else:
             rgb = np.tile(np.asarray(g["tint"] or [1.0, 1.0, 1.0])[:3] * base, (n, 1))
         if g["tint_jitter"] > 0:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from .errors import FormatError, OslecsError, did_you_mean
 from .props import PROCEDURAL_PROPS
+from .random import Pick
 from .schema import Problem, validate
 from .video import WRITER_EXTENSIONS
 from .scene_schema import SCENE
@@ -389,16 +390,15 @@ def _check_group(scene, i, group, problems):
                                            f"{_did_you_mean(name, model.skeleton.names)}"))
 
     def check_mask(mask, where):
-        if mask is None or mask["kind"] == "clip":
-            return
-        for j in [mask["root"]] if mask["kind"] == "subtree" else mask["joints"]:
-            check_joint(j, where)
+        if mask is not None:
+            for j in mask.joints:
+                check_joint(j, where)
 
     for k, name in enumerate(group["locomotion"]["clips"] or []):
         check_clip(name, f"{base}.locomotion.clips[{k}]")
     clip = group["clip"]
-    if isinstance(clip, dict):
-        for k, name in enumerate(clip["args"]):
+    if isinstance(clip, Pick):
+        for k, name in enumerate(clip.items):
             check_clip(name, f"{base}.clip.choice[{k}]")
     else:
         check_clip(clip, f"{base}.clip")

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from systems.blending import BLEND_MODES as _BLEND
 from systems.clock import MODES as _CLOCK
 
-from .errors import did_you_mean
+from .errors import ApiError, did_you_mean
+from .masks import JointMask
 from .props import PROCEDURAL_PROPS
+from .random import Choice, Normal, Pick, Uniform
 from .schema import Problem, Table, boolean, custom, list_of, number, show, string, vector
 
 PLACEMENTS = ("grid", "random", "disc", "line", "path", "list")
@@ -20,7 +24,9 @@ def _is_number(v):
 
 
 def _distribution(value, path, problems, *, of="number"):
-    """A number, or ``{uniform = [a, b]}``, ``{normal = [mean, std], clip = [lo, hi]}``, ``{choice = [...]}``."""
+    """A number, or ``{uniform = [a, b]}``, ``{normal = [mean, std], clip = [lo, hi]}``, ``{choice = [...]}``,
+    as what the runner draws from: a float, a :class:`~oslecs.random.Uniform`, a ``Normal``, a
+    ``Choice`` (numbers) or a :class:`~oslecs.random.Pick` (other items); None after a problem."""
     expected = f"expected a {of} or a distribution ({{uniform = [a, b]}}, {{normal = [mean, std]}}, {{choice = [...]}})"
     if _is_number(value):
         return float(value)
@@ -42,6 +48,7 @@ def _distribution(value, path, problems, *, of="number"):
         if not (isinstance(args, list) and len(args) == 2 and all(_is_number(a) for a in args)):
             problems.append(Problem(f"{path}.{kind}", f"expected two numbers, got {show(args)}"))
             return None
+        before = len(problems)
         if kind == "uniform" and args[1] < args[0]:
             problems.append(Problem(f"{path}.uniform", f"expected [low, high] with low <= high, got {show(args)}"))
         if kind == "normal" and args[1] < 0:
@@ -50,8 +57,10 @@ def _distribution(value, path, problems, *, of="number"):
         if clip is not None and not (isinstance(clip, list) and len(clip) == 2 and all(_is_number(c) for c in clip)
                                      and clip[0] <= clip[1]):
             problems.append(Problem(f"{path}.clip", f"expected [low, high] numbers, got {show(clip)}"))
-            clip = None
-        return {"kind": kind, "args": [float(a) for a in args], "clip": clip}
+        if len(problems) > before:
+            return None
+        a, b = (float(x) for x in args)
+        return Uniform(a, b) if kind == "uniform" else Normal(a, b, clip=tuple(clip) if clip else None)
     if not isinstance(args, list) or not args:
         problems.append(Problem(f"{path}.choice", f"expected a non-empty list, got {show(args)}"))
         return None
@@ -59,16 +68,20 @@ def _distribution(value, path, problems, *, of="number"):
     if weights is not None and not (isinstance(weights, list) and len(weights) == len(args)
                                     and all(_is_number(w) and w >= 0 for w in weights) and sum(weights) > 0):
         problems.append(Problem(f"{path}.weights", f"expected {len(args)} non-negative numbers, got {show(weights)}"))
-        weights = None
-    return {"kind": "choice", "args": args, "weights": weights}
+        return None
+    try:
+        return Choice(args, weights=weights) if all(_is_number(a) for a in args) else Pick(args, weights)
+    except (ApiError, TypeError) as e:  # items of a kind no choice takes (a table, say)
+        problems.append(Problem(f"{path}.choice", f"expected a list of values, got {show(args)} ({e})"))
+        return None
 
 
 def dist(default=None, *, doc="", unit="", example="", low=None, high=None):
     def check(value, path, problems):
         out = _distribution(value, path, problems)
-        if isinstance(out, dict) and out["kind"] == "choice":
-            if not all(_is_number(a) for a in out["args"]):
-                problems.append(Problem(f"{path}.choice", f"expected numbers, got {show(out['args'])}"))
+        if isinstance(out, Pick):
+            problems.append(Problem(f"{path}.choice", f"expected numbers, got {show(list(out.items))}"))
+            return None
         if isinstance(out, float) and ((low is not None and out < low) or (high is not None and out > high)):
             problems.append(Problem(path, f"expected a number between {low} and {high}, got {show(value)}"))
         return out
@@ -91,12 +104,14 @@ def color_choice(default=None, *, doc="", example="{choice = [[1, 0, 0], [0, 0, 
     def check(value, path, problems):
         if isinstance(value, dict):
             out = _distribution(value, path, problems, of="colour")
-            if isinstance(out, dict):
-                if out["kind"] != "choice":
-                    problems.append(Problem(path, "a colour distribution must be {choice = [[r, g, b], ...]}"))
-                    return None
-                out["args"] = [_color(c, f"{path}.choice[{i}]", problems) for i, c in enumerate(out["args"])]
-            return out
+            if out is None:
+                return None
+            if not isinstance(out, (Pick, Choice)):
+                problems.append(Problem(path, "a colour distribution must be {choice = [[r, g, b], ...]}"))
+                return None
+            items = out.items if isinstance(out, Pick) else value["choice"]
+            colours = [_color(c, f"{path}.choice[{i}]", problems) for i, c in enumerate(items)]
+            return Pick(colours, out.weights) if None not in colours else None
         return _color(value, path, problems)
 
     return custom("colour or {choice = [colours]}", check, default, doc=doc, example=example)
@@ -107,10 +122,9 @@ def clip_choice(default=None, *, doc="", example='"walk" or {choice = ["walk", "
         if isinstance(value, str):
             return value
         out = _distribution(value, path, problems, of="clip name")
-        if isinstance(out, dict) and (out["kind"] != "choice" or not all(isinstance(a, str) for a in out["args"])):
-            problems.append(Problem(path, f"expected a clip name or {{choice = [names]}}, got {show(value)}"))
+        if out is None:
             return None
-        if isinstance(out, float):
+        if not isinstance(out, Pick) or not all(isinstance(a, str) for a in out.items):
             problems.append(Problem(path, f"expected a clip name or {{choice = [names]}}, got {show(value)}"))
             return None
         return out
@@ -118,17 +132,37 @@ def clip_choice(default=None, *, doc="", example='"walk" or {choice = ["walk", "
     return custom("clip name or {choice = [names], weights = [...]}", check, default, doc=doc, example=example)
 
 
+@dataclass(frozen=True)
+class MaskSpec:
+    """A layer's or an action's joint mask as the scene gives it: the clip's animated joints
+    (``kind = "clip"``), a subtree (``joints``: its root) or listed joints."""
+
+    kind: str
+    joints: tuple = ()
+    weight: float = 1.0
+    include_root: bool = True
+
+    def build(self, model, clip: str) -> JointMask:
+        """The mask on ``model``'s skeleton (``clip``: the clip a ``"clip"`` mask follows)."""
+        sk = model.skeleton
+        if self.kind == "clip":
+            return JointMask.from_clip(sk, model.clips[clip])
+        if self.kind == "subtree":
+            return JointMask.subtree(sk, self.joints[0], weight=self.weight, include_root=self.include_root)
+        return JointMask.joints(sk, list(self.joints), weight=self.weight)
+
+
 def _mask(value, path, problems):
     if value == "clip":
-        return {"kind": "clip"}
+        return MaskSpec("clip")
     if isinstance(value, dict):
         keys = set(value)
         if keys <= {"subtree", "weight", "include_root"} and isinstance(value.get("subtree"), str):
-            return {"kind": "subtree", "root": value["subtree"], "weight": float(value.get("weight", 1.0)),
-                    "include_root": bool(value.get("include_root", True))}
+            return MaskSpec("subtree", (value["subtree"],), float(value.get("weight", 1.0)),
+                            bool(value.get("include_root", True)))
         if keys <= {"joints", "weight"} and isinstance(value.get("joints"), list) \
                 and all(isinstance(j, str) for j in value["joints"]):
-            return {"kind": "joints", "joints": value["joints"], "weight": float(value.get("weight", 1.0))}
+            return MaskSpec("joints", tuple(value["joints"]), float(value.get("weight", 1.0)))
     problems.append(Problem(path, 'expected "clip", {subtree = "JointName"} or {joints = ["A", "B"]}, got '
                                   f"{show(value)}"))
     return None
@@ -207,7 +241,11 @@ def _effect_param(value, path, problems):
             return [float(v) for v in value]
         problems.append(Problem(path, f"expected numbers, got {show(value)}"))
         return None
-    return _distribution(value, path, problems)
+    out = _distribution(value, path, problems)
+    if isinstance(out, Pick):
+        problems.append(Problem(f"{path}.choice", f"expected numbers, got {show(list(out.items))}"))
+        return None
+    return out
 
 
 EFFECT = Table({

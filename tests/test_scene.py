@@ -289,3 +289,24 @@ def test_retarget_in_scene_files_and_its_errors(tmp_path):
     assert "models.p.retarget[0].source: motion file not found; tried:" in report
     report = problems(tmp_path, text.replace('name = "mocap_walk"', 'clip = "run"')).report()
     assert "models.p.retarget[0].clip: walk.bvh has no clip 'run'" in report
+
+
+def test_validation_gives_the_runner_typed_values(tmp_path):
+    """Distributions come out of validation as what the runner draws from, masks as MaskSpec:
+    the runner decodes nothing again."""
+    from oslecs.random import Choice, Normal, Pick, Uniform
+    from oslecs.scene_schema import MaskSpec
+
+    asset("gltf/khronos/Fox.glb")
+    text = FOX.replace('time = {uniform = [0, 1]}', 'time = {choice = [0, 0.5], weights = [1, 3]}')
+    group = read_scene(write(tmp_path, FOX), assets=ASSETS, load_models=False).crowd[0]
+    assert group["clip"] == Pick(("Walk", "Run"), (3.0, 1.0))
+    assert group["time"] == Uniform(0.0, 1.0)
+    assert group["speed"] == Normal(1.0, 0.1, clip=(0.8, 1.2))
+    assert group["tint"] == Pick(([1.0, 0.8, 0.8], [0.8, 1.0, 0.8]))
+    assert group["effects"][0]["params"]["amplitude"] == Uniform(0.0, 8.0)
+    assert group["actions"][0]["mask"] == MaskSpec("clip")
+    other = read_scene(write(tmp_path, text, "b.toml"), assets=ASSETS, load_models=False).crowd[0]
+    assert other["time"] == Choice((0.0, 0.5), (1.0, 3.0))
+    picks = Pick(("a", "b", "c"), (0, 1, 1)).draw(7, "clip", np.arange(50))
+    assert set(picks) == {"b", "c"}  # weight 0 is never drawn
