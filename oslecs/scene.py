@@ -157,8 +157,9 @@ def read_scene(path: str | os.PathLike, *, assets: str | os.PathLike | None = No
     problems: list = []
     data = validate(doc, SCENE, "", problems)
     scene = Scene(path=path, data=data)
-    if not problems:
-        _cross_check(scene, problems, assets, load_models)
+    if not problems:  # the keys are sound: check across them, then find and load the files
+        _check_references(scene, problems)
+        _resolve(scene, problems, assets, load_models)
     for p in problems + scene.warnings:
         if p.line is None:
             p.line = locate(source, p.path)
@@ -171,13 +172,11 @@ def _did_you_mean(word, options):
     return did_you_mean(word, options, 0.5)
 
 
-def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> None:
-
+def _check_references(scene: Scene, problems: list) -> None:
+    """Checks across keys that need no file: the models groups name, carry rings, the output."""
     data = scene.data
-    roots = default_asset_roots(assets)
     if not data["crowd"]:
         problems.append(Problem("crowd", "a scene needs at least one [[crowd]] group"))
-    used = {g["model"] for g in data["crowd"]} | {a["model"] for g in data["crowd"] for a in g["attachments"]}
     for i, group in enumerate(data["crowd"]):
         if group["model"] not in data["models"]:
             problems.append(Problem(f"crowd[{i}].model", f"no model named {group['model']!r} in [models]"
@@ -188,6 +187,26 @@ def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> Non
                                         f"no model named {att['model']!r} in [models]"
                                         f"{_did_you_mean(att['model'], data['models'])}"))
     _check_carry_cycles(data["crowd"], problems)
+    out = data["output"]
+    ext = Path(out["path"]).suffix.lower()
+    if ext not in WRITER_EXTENSIONS:
+        problems.append(Problem("output.path", f"unknown output type {ext!r}; expected .mp4, .gif or a folder name "
+                                               "(PNG frames)"))
+    w, h = out["resolution"]
+    if w != int(w) or h != int(h) or w < 16 or h < 16:
+        problems.append(Problem("output.resolution", f"expected whole numbers of pixels >= 16, got {[w, h]}"))
+    if out["frames"] is not None:
+        a, b = out["frames"]
+        if a != int(a) or b != int(b) or not 0 <= a < b:
+            problems.append(Problem("output.frames", f"expected [first, end) with 0 <= first < end, got {[a, b]}"))
+
+
+def _resolve(scene: Scene, problems: list, assets, load_models: bool) -> None:
+    """The file work: find each model (and texture), load the used ones with their retargets,
+    load the effect plugins; then check the groups against the loaded models."""
+    data = scene.data
+    roots = default_asset_roots(assets)
+    used = {g["model"] for g in data["crowd"]} | {a["model"] for g in data["crowd"] for a in g["attachments"]}
     for name, spec in data["models"].items():
         if spec is None or name not in used and not load_models:
             continue
@@ -222,17 +241,6 @@ def _cross_check(scene: Scene, problems: list, assets, load_models: bool) -> Non
             for k, rt in enumerate(spec.get("retarget") or []):
                 model = _retargeted(model, rt, f"models.{name}.retarget[{k}]", scene, roots, problems)
             scene.models[name] = model
-    out = data["output"]
-    ext = Path(out["path"]).suffix.lower()
-    if ext not in WRITER_EXTENSIONS:
-        problems.append(Problem("output.path", f"unknown output type {ext!r}; expected .mp4, .gif or a folder name (PNG frames)"))
-    w, h = out["resolution"]
-    if w != int(w) or h != int(h) or w < 16 or h < 16:
-        problems.append(Problem("output.resolution", f"expected whole numbers of pixels >= 16, got {[w, h]}"))
-    if out["frames"] is not None:
-        a, b = out["frames"]
-        if a != int(a) or b != int(b) or not 0 <= a < b:
-            problems.append(Problem("output.frames", f"expected [first, end) with 0 <= first < end, got {[a, b]}"))
     for k, plugin in enumerate(data["scene"]["effects"]):
         _load_effect_plugin(scene, plugin, f"scene.effects[{k}]", problems)
     if not problems and load_models:
