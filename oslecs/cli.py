@@ -228,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     harness = _harness()
     if harness is not None:
         harness.add_arguments(p)
-    p.set_defaults(func=_bench)
+    p.set_defaults(func=_bench, harness=harness is not None)
     p = sub.add_parser("retarget", help="retarget a clip from one skeleton onto another",
                        description="Retarget a clip of SOURCE onto the skeleton of TARGET (a model file, or "
                                    "'humanoid' for the procedural one) with an automatic joint map, planted feet "
@@ -259,7 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown and getattr(args, "harness", True):  # (bench without its harness says why instead)
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     if not getattr(args, "command", None):
         parser.print_help()
         return 2

@@ -57,3 +57,14 @@ def test_verbose_prints_the_librarys_diagnostics_and_only_then(capsys):
     assert f"oslecs.formats: loaded {path} in " in capsys.readouterr().err
     assert main(["info", path, "--brief"]) == 0  # the handler went with the call
     assert "oslecs.formats" not in capsys.readouterr().err
+
+
+def test_bench_without_its_harness_says_why(monkeypatch, capsys):
+    import oslecs.cli
+
+    monkeypatch.setattr(oslecs.cli, "_harness", lambda: None)  # an installed package: no benchmarks/
+    assert main(["bench", "--quick", "--sizes", "1"]) == 2
+    assert "benchmark harness of a source checkout" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["info", "x.glb", "--nope"])  # other commands still refuse unknown options
+    assert "unrecognized arguments: --nope" in capsys.readouterr().err
