@@ -23,8 +23,8 @@ where they were (their last placement) and keep playing; despawn them too if the
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike
 from numba import njit, prange
+from numpy.typing import ArrayLike
 
 from systems.schedule import REPOSE
 

@@ -120,7 +120,7 @@ def _snap(v):
     return _AXES[k].copy() if _AXES[k] @ v > _SNAP_COS else v
 
 
-def body_up(positions, roles) -> np.ndarray:
+def body_up(positions: np.ndarray, roles: dict) -> np.ndarray:
     """Up of the figure from its roles: feet to hips to chest to head (unsnapped)."""
     p = positions
     up = np.zeros(3)
@@ -143,7 +143,7 @@ def _lower_joints(roles) -> list:
     return [roles[f"{s}_{r}"] for s in SIDES for r in ("foot", "lower_leg") if f"{s}_{r}" in roles][:1]
 
 
-def body_frame(positions, roles, up_hint=None):
+def body_frame(positions: np.ndarray, roles: dict, up_hint: str | None = None) -> tuple:
     """``(up, forward, left)`` unit axes of a figure from its roles (``left`` and ``right``
     limbs named by the roles), snapped to coordinate axes within 30 degrees.
 

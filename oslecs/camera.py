@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ApiError
 
@@ -52,7 +53,8 @@ class Camera:
             raise ApiError(f"up {self.up} is parallel to the view direction {tuple(forward)}: pick another up")
 
     @classmethod
-    def framing(cls, points, *, direction=(0.0, 0.35, 1.0), yfov_deg: float = 40.0, aspect: float = 16 / 9,
+    def framing(cls, points: ArrayLike, *, direction: ArrayLike = (0.0, 0.35, 1.0), yfov_deg: float = 40.0,
+                aspect: float = 16 / 9,
                 margin: float = 1.1) -> "Camera":
         """A camera looking along ``-direction`` that fits every point of ``points (n, 3)`` in view."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
@@ -93,7 +95,7 @@ class Camera:
         m[3, 2] = -1.0
         return m
 
-    def project(self, points, width: int, height: int):
+    def project(self, points: ArrayLike, width: int, height: int) -> np.ndarray:
         """Pixel coordinates of world points as the renderer draws them.
 
         Returns ``xy (n, 2) float64`` (x right, y down; pixel ``(col, row)`` covers

@@ -84,13 +84,17 @@ import inspect
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from numba import njit
+from numpy.typing import ArrayLike
 
 from .errors import ApiError, did_you_mean
 from .random import draw_value, uniform01
+
+if TYPE_CHECKING:
+    from .model import Model, Skeleton
 
 __all__ = ["EFFECT_JIT", "EffectGroup", "EffectKind", "Option", "Param", "create_group",
            "find_joints", "local_axes", "resolve_joints", "rest_frames", "role_joints", "rotate_local", "rotate_world",
@@ -290,7 +294,7 @@ def _unknown(kind: EffectKind, name: str) -> str:
     return f"effect {kind.name!r}: unknown parameter {name!r}{hint}; its parameters: {listing}{opts}"
 
 
-def resolve_joints(skeleton, joints, kind_name: str = "effect") -> np.ndarray:
+def resolve_joints(skeleton: Skeleton, joints, kind_name: str = "effect") -> np.ndarray:
     """Skeleton indices ``(K,) int32`` of joint names or indices (a name alone is one joint)."""
     if isinstance(joints, (str, int, np.integer)):
         joints = [joints]
@@ -319,8 +323,8 @@ def _option_value(opt: Option, value, kind_name: str) -> np.ndarray:
     return arr
 
 
-def create_group(kind: EffectKind, model, entities, rows, *, joints=None, seed=0, keys=None,
-                 params=None) -> EffectGroup:
+def create_group(kind: EffectKind, model: Model, entities: np.ndarray, rows: np.ndarray, *, joints=None,
+                 seed: int = 0, keys: ArrayLike | None = None, params: dict | None = None) -> EffectGroup:
     """Validate and build the effect group of ``kind`` on characters ``entities`` at ``rows``.
 
     Raises ApiError (naming the kind) for unknown parameters (with a suggestion), bad joints,
@@ -384,7 +388,7 @@ def create_group(kind: EffectKind, model, entities, rows, *, joints=None, seed=0
 
 # -- choosing joints ---------------------------------------------------------------------------
 
-def role_joints(model, roles, kind_name: str = "effect") -> list:
+def role_joints(model: Model, roles, kind_name: str = "effect") -> list:
     """Joint indices of the humanoid ``roles`` that ``model``'s profile has (``"spine"`` and
     ``"neck"`` expand to their chains), in order; for a skeleton that is not a humanoid, the
     joints whose names clearly say those roles; ApiError when there are none."""
@@ -408,7 +412,7 @@ def role_joints(model, roles, kind_name: str = "effect") -> list:
     return found
 
 
-def subtree(skeleton, name: str, include_root: bool = True) -> list:
+def subtree(skeleton: Skeleton, name: str, include_root: bool = True) -> list:
     """Names of the joint ``name`` (when ``include_root``) and all its descendants, in index order.
 
     For per-body-part effects: ``joints=subtree(model.skeleton, "LeftUpLeg")``.
@@ -420,7 +424,7 @@ def subtree(skeleton, name: str, include_root: bool = True) -> list:
     return [skeleton.names[i] for i in idx]
 
 
-def find_joints(skeleton, kind_name: str, words, *, side=None, first=False) -> list:
+def find_joints(skeleton: Skeleton, kind_name: str, words, *, side: str | None = None, first: bool = False) -> list:
     """Joint names containing any of ``words`` (case-insensitive), optionally on one ``side``.
 
     ``side="left"`` keeps names with a left marker (``Left``, ``L_``, ``_L``, ``.L``, ``LThigh``,
@@ -475,14 +479,14 @@ def rotate_world(m, ax, ay, az, angle):
         m[2, col] = r20 * x + r21 * y + r22 * z
 
 
-def rest_frames(skeleton) -> np.ndarray:
+def rest_frames(skeleton: Skeleton) -> np.ndarray:
     """``(J, 3, 3)`` float64: each joint's rest frame in model space without its own scale,
     ``rest_world[j][:3, :3] @ diag(1 / rest_scale[j])`` (the frame :func:`rotate_local` turns in)."""
     s = skeleton.rest_scale.astype(np.float64)
     return skeleton.rest_world[:, :3, :3] / np.where(s == 0, 1.0, s)[:, None, :]
 
 
-def local_axes(skeleton, joints, axis) -> np.ndarray:
+def local_axes(skeleton: Skeleton, joints: ArrayLike, axis: ArrayLike) -> np.ndarray:
     """``(K, 3)`` unit vectors: the model-space ``axis`` expressed in each joint's rest frame."""
     frames = rest_frames(skeleton)[np.asarray(joints)]
     a = np.linalg.solve(frames, np.broadcast_to(np.asarray(axis, np.float64), (len(frames), 3))[..., None])[..., 0]

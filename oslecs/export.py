@@ -79,8 +79,8 @@ def save_bvh(model: Model, clip: Clip, path: str | os.PathLike, *, fps: float | 
     """
     from .model import with_clip
     from .retarget import _key_times
-    from .table import sample_world
     from .retarget_math import _rotations
+    from .table import sample_world
 
     clip = _check(model, clip, "save_bvh")
     path = Path(path)

@@ -385,7 +385,7 @@ def _assemble(parts):
     return pos[order], nrm[order], uv[order], colors, top, tw, tuple(prims)
 
 
-def humanoid(name: str = "humanoid", *, height: float = 1.75, build=None) -> Model:
+def humanoid(name: str = "humanoid", *, height: float = 1.75, build: dict | None = None) -> Model:
     """Build the procedural humanoid (see the module docstring for the joints, mesh and clips).
 
     Parameters

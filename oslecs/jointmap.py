@@ -100,7 +100,7 @@ class JointMap:
         return {r: (tj, sp.roles[r]) for r, tj in tp.roles.items()
                 if r in sp.roles and self.source_of[tj] == sp.roles[r]}
 
-    def with_overrides(self, overrides, source: Skeleton, target: Skeleton) -> JointMap:
+    def with_overrides(self, overrides: dict, source: Skeleton, target: Skeleton) -> JointMap:
         """A copy with ``{target joint: source joint or None}`` pairs replaced; the profiles are
         re-derived from the new pairs (:func:`consistent_profiles`)."""
         if not overrides:
@@ -314,7 +314,7 @@ def auto_map(source: Model | Skeleton, target: Model | Skeleton, overrides: dict
     return jm.with_overrides(overrides, ssk, tsk)
 
 
-def prepare_map(source: Model, clip_name: str, target: Model, joint_map) -> JointMap:
+def prepare_map(source: Model, clip_name: str, target: Model, joint_map: JointMap | dict | None) -> JointMap:
     """The map a retarget of ``source``'s ``clip_name`` onto ``target`` uses: ``joint_map`` checked
     (a JointMap of these skeletons), completed (a dict of explicit pairs; every other joint
     unmapped, the roles read from the pairs) or found (None: :func:`auto_map`)."""
@@ -340,7 +340,7 @@ def reference_pose(source: Model, jm: JointMap) -> np.ndarray:
     return sample_world(source, sp.reference_clip, [0.0])[0] if sp.reference_clip else source.skeleton.rest_world
 
 
-def axes_rotation(jm: JointMap, source_positions, target_positions) -> np.ndarray:
+def axes_rotation(jm: JointMap, source_positions: np.ndarray, target_positions: np.ndarray) -> np.ndarray:
     """``A (3, 3)``: turns the source's body frame onto the target's, both from the roles the map
     pairs (identity when it pairs no hips)."""
     pairs = jm.role_pairs()

@@ -37,6 +37,7 @@ Every role gets a confidence in [0, 1] and a note saying why.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .body import _AXES, _AXIS_NAMES, LIMB_ROLES, ROLES, SIDES, Profile, body_frame, body_up  # noqa: F401  (the API)
 from .errors import ApiError
@@ -52,7 +53,8 @@ def _empty(skeleton, pos, reference, reference_clip, up_hint, cand):
                    score=-np.inf, candidates=cand)
 
 
-def humanoid_profile(skeleton: Skeleton, positions=None, up_hint: str | None = None, *, eligible=None,
+def humanoid_profile(skeleton: Skeleton, positions: ArrayLike | None = None, up_hint: str | None = None, *,
+                     eligible: ArrayLike | None = None,
                      reference: str = "rest", reference_clip: str | None = None) -> Profile:
     """Find the humanoid roles of ``skeleton`` in the pose ``positions`` ((J, 3), rest by default).
 

@@ -8,9 +8,9 @@ import itertools
 
 import numpy as np
 
+from .body import ROLES, SIDES, Profile, _perp, _snap, _unit, body_frame, body_up
 from .joint_names import normalize_name, role_strengths
 from .model import Skeleton
-from .body import ROLES, SIDES, Profile, _perp, _snap, _unit, body_frame, body_up
 
 _MAX_CHAIN = 9  # joints of a limb's path that can take a role (the rest are fingers and toes)
 _KEEP = 4  # readings of each limb kept to be matched with the other side's

@@ -23,6 +23,7 @@ import math
 import os
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ApiError, FormatError
 from .model import Material, Model, Primitive, Skeleton, SkinnedMesh, Texture
@@ -37,7 +38,7 @@ def _skeleton() -> Skeleton:
                     rest_rotation=[[0.0, 0.0, 0.0, 1.0]], rest_scale=np.ones((1, 3)))
 
 
-def rigid_model(name: str, parts, *, source: str = "", units: str = "m", metadata=None) -> Model:
+def rigid_model(name: str, parts, *, source: str = "", units: str = "m", metadata: dict | None = None) -> Model:
     """A one-joint Model of rigid parts.
 
     Parameters
@@ -214,7 +215,7 @@ def _positive(what, *values):
             raise ApiError(f"{what}: sizes must be positive numbers, got {v!r}")
 
 
-def box(size=(0.3, 0.3, 0.3), color=(0.72, 0.52, 0.3), name: str = "box") -> Model:
+def box(size: ArrayLike = (0.3, 0.3, 0.3), color: ArrayLike = (0.72, 0.52, 0.3), name: str = "box") -> Model:
     """A box of ``size`` (x, y, z) metres centred on the origin (a crate by default)."""
     import trimesh
 
@@ -223,7 +224,8 @@ def box(size=(0.3, 0.3, 0.3), color=(0.72, 0.52, 0.3), name: str = "box") -> Mod
     return _pieces(name, [(trimesh.creation.box(extents=size), color, "box")], "box")
 
 
-def cylinder(radius: float = 0.05, height: float = 0.3, color=(0.55, 0.57, 0.62), name: str = "cylinder") -> Model:
+def cylinder(radius: float = 0.05, height: float = 0.3, color: ArrayLike = (0.55, 0.57, 0.62),
+             name: str = "cylinder") -> Model:
     """A cylinder along +Y, centred on the origin."""
     import trimesh
 
@@ -232,7 +234,7 @@ def cylinder(radius: float = 0.05, height: float = 0.3, color=(0.55, 0.57, 0.62)
                    "cylinder")
 
 
-def sphere(radius: float = 0.1, color=(0.8, 0.25, 0.2), name: str = "sphere") -> Model:
+def sphere(radius: float = 0.1, color: ArrayLike = (0.8, 0.25, 0.2), name: str = "sphere") -> Model:
     """A sphere centred on the origin (an icosphere of 642 vertices)."""
     import trimesh
 
@@ -240,7 +242,8 @@ def sphere(radius: float = 0.1, color=(0.8, 0.25, 0.2), name: str = "sphere") ->
     return _pieces(name, [(trimesh.creation.icosphere(subdivisions=3, radius=radius), color, "sphere")], "sphere")
 
 
-def capsule(radius: float = 0.05, height: float = 0.3, color=(0.3, 0.5, 0.8), name: str = "capsule") -> Model:
+def capsule(radius: float = 0.05, height: float = 0.3, color: ArrayLike = (0.3, 0.5, 0.8),
+            name: str = "capsule") -> Model:
     """A capsule along +Y, centred on the origin; ``height`` is the whole length, caps included."""
     import trimesh
 

@@ -16,14 +16,19 @@ set): Mesa's llvmpipe on machines without a GPU, the GPU where there is one.
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .camera import DEFAULT_LIGHTS, AmbientLight, Camera, DirectionalLight, PointLight
 from .errors import ApiError
 from .model import Model
 from .render_gl import (ContactBatch, FixedCamera, GLRenderer, ModelBatch, RenderFlags, capacity, decode_texture,
                         make_platform, pyrender, release_platform)
+
+if TYPE_CHECKING:
+    from .world import World
 
 __all__ = ["Renderer", "Camera", "DirectionalLight", "PointLight", "AmbientLight", "DEFAULT_LIGHTS"]
 
@@ -175,7 +180,7 @@ class Renderer:
             pass
 
     # -- tints -------------------------------------------------------------------------------
-    def set_tint(self, model: Model, entity_ids, rgb) -> None:
+    def set_tint(self, model: Model, entity_ids: ArrayLike, rgb: ArrayLike) -> None:
         """Multiply the colour of characters ``entity_ids`` of ``model`` by ``rgb (n, 3)`` (or one (3,)).
 
         Tints follow entity ids (rows move when characters are despawned); 1 is no tint. Only
@@ -247,7 +252,7 @@ class Renderer:
             batch.release()
         self._batches = {}
 
-    def render(self, world, camera: Camera, lights=None) -> np.ndarray:
+    def render(self, world: World, camera: Camera, lights: list | None = None) -> np.ndarray:
         """The frame of ``world`` seen by ``camera``: ``(height, width, 3) uint8``, row 0 at the top.
 
         ``lights``: a sequence of :class:`DirectionalLight`, :class:`PointLight` and

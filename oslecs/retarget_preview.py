@@ -10,12 +10,17 @@ two figures, smoothed over a second) and keeps both in view.
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import ApiError
 from .model import Clip, Model
+
+if TYPE_CHECKING:
+    from .jointmap import JointMap
 
 #: Both figures are drawn this tall (metres), unless the target is in metres and of a person's size.
 HEIGHT_M = 1.8
@@ -105,7 +110,8 @@ def _facing(positions, roles) -> np.ndarray:
     return f / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])
 
 
-def preview(source: Model, clip_name: str, target: Model, result: Clip, out, *, joint_map=None, size=(960, 540),
+def preview(source: Model, clip_name: str, target: Model, result: Clip, out: str | os.PathLike, *,
+            joint_map: JointMap | dict | None = None, size: tuple[int, int] = (960, 540),
             fps: float = 30.0, seconds: float | None = None) -> dict:
     """Render ``source``'s clip ``clip_name`` (its skeleton) beside ``target`` playing ``result``
     (from :func:`oslecs.retarget.retarget`) to ``out`` (.mp4, .gif or a folder of PNGs).

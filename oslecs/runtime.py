@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from systems.columns import aligned_zeros
 from systems.skinning import compact_influences, scratch_shape, visit_order
 
 from .model import Model
+
+if TYPE_CHECKING:
+    from .masks import JointMask
 
 
 class ModelRuntime:
@@ -96,7 +101,7 @@ class ModelRuntime:
             self._skin_scratch = aligned_zeros(shape, np.float32)  # see systems.columns.ALIGN
         return self._skin_scratch
 
-    def mask_id(self, mask) -> int:
+    def mask_id(self, mask: JointMask) -> int:
         """Row of ``mask`` (a :class:`oslecs.masks.JointMask`) in :attr:`masks`, added on first use."""
         key = mask.key()
         row = self._mask_rows.get(key)
@@ -121,7 +126,7 @@ class ModelRuntime:
             self._reference_rows[key] = row
         return row
 
-    def clip_id(self, name) -> int:
+    def clip_id(self, name: str | None) -> int:
         """Index of a clip by name (None -> -1, the empty layer)."""
         if name is None:
             return -1

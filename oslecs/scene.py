@@ -12,9 +12,9 @@ from pathlib import Path
 from .errors import FormatError, OslecsError, did_you_mean
 from .props import PROCEDURAL_PROPS
 from .random import Pick
+from .scene_schema import SCENE
 from .schema import Problem, validate
 from .video import WRITER_EXTENSIONS
-from .scene_schema import SCENE
 
 PROCEDURAL = {"procedural:humanoid"} | {f"procedural:{name}" for name in PROCEDURAL_PROPS}
 
