@@ -15,6 +15,21 @@ from oslecs.model import Model, Skeleton
 from oslecs.procedural import bone_mesh
 from oslecs.transforms import matrix_to_quat, quat_from_axis_angle, quat_to_matrix
 
+
+def local_rest(parents, positions, frames):
+    """``(translations (J, 3), rotations (J, 4) xyzw)``: the local rest transforms that put joint ``j``
+    at ``positions[j]`` with the world frame ``frames[j]`` (3, 3), parents before children."""
+    t = np.empty_like(positions)
+    q = np.empty((len(parents), 4))
+    for j, p in enumerate(parents):
+        if p < 0:
+            t[j], r = positions[j], frames[j]
+        else:
+            t[j] = frames[p].T @ (positions[j] - positions[p])
+            r = frames[p].T @ frames[j]
+        q[j] = matrix_to_quat(r)
+    return t, q
+
 # Canonical T-pose, metres, Y up, facing +Z, the figure's left towards +X (left side given).
 _LEFT = {
     "pelvis_side": (0.05, 0.93, 0.0), "upper_leg": (0.09, 0.90, 0.0), "lower_leg": (0.09, 0.50, 0.012),
@@ -356,15 +371,7 @@ def _assemble(c, joints, pose, up, units, armature, bone_axes, facing_back, name
     if not armature:
         fig = fig * units
     frames = np.array([(turn if not armature else np.eye(3)) @ f for f in frames])
-    t = np.empty_like(fig)
-    q = np.empty((len(joints), 4))
-    for k, p in enumerate(parents):
-        if p < 0:
-            t[k], r = fig[k], frames[k]
-        else:
-            t[k] = frames[p].T @ (fig[k] - fig[p])
-            r = frames[p].T @ frames[k]
-        q[k] = matrix_to_quat(r)
+    t, q = local_rest(parents, fig, frames)
     all_names = [(names or {}).get(j[0], j[0]) for j in joints]
     scale = np.ones((len(joints), 3))
     if armature:  # an extra root carrying the up axis and the units, as FBX2glTF writes

@@ -8,7 +8,8 @@ from oslecs import ApiError, Skeleton
 from oslecs.joint_names import name_roles, normalize_name
 from oslecs.jointmap import auto_map
 from oslecs.profile import humanoid_profile, model_profile
-from oslecs.transforms import matrix_to_quat, quat_from_axis_angle, quat_to_matrix
+from oslecs.transforms import quat_from_axis_angle, quat_to_matrix
+from tests.rigs import local_rest
 from tests.shared import asset
 
 
@@ -71,15 +72,7 @@ def _rotated_skeleton(sk, rot, names=None, rest_rotations=None):
     frames = np.array([rot @ w[:3, :3] for w in world])
     if rest_rotations is not None:
         frames = frames @ rest_rotations
-    t = np.empty_like(pos)
-    q = np.empty((sk.num_joints, 4))
-    for j, p in enumerate(sk.parents):
-        if p < 0:
-            t[j], r = pos[j], frames[j]
-        else:
-            t[j] = frames[p].T @ (pos[j] - pos[p])
-            r = frames[p].T @ frames[j]
-        q[j] = matrix_to_quat(r)
+    t, q = local_rest(sk.parents, pos, frames)
     return Skeleton(names=names or sk.names, parents=sk.parents, rest_translation=t, rest_rotation=q,
                     rest_scale=np.ones((sk.num_joints, 3)))
 
