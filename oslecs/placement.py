@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,28 +19,63 @@ UP_ROTATIONS = {  # rotation taking the file's up axis to +Y
 }
 
 
-def positions(spec: dict, count: int, seed: int, keys: np.ndarray) -> np.ndarray:
+@dataclass(frozen=True)
+class Placement:
+    """A validated ``placement`` table (see scene_schema.PLACEMENT for each field's meaning)."""
+
+    kind: str = "grid"
+    origin: list = (0.0, 0.0, 0.0)
+    spacing: float = 1.5
+    columns: int | None = None
+    size: list | None = None
+    radius: float | None = None
+    min_spacing: float = 0.0
+    start: list | None = None
+    end: list | None = None
+    points: list | None = None
+    positions: list | None = None
+
+    def capacity(self) -> int | None:
+        """How many characters this layout can place (None: any number)."""
+        return len(self.positions) if self.kind == "list" and self.positions is not None else None
+
+
+@dataclass(frozen=True)
+class Facing:
+    """A validated ``facing`` value: ``fixed`` (angle in degrees), ``random``, ``along`` or ``toward`` a point."""
+
+    kind: str
+    angle: float = 0.0
+    point: list | None = None
+
+    def __str__(self) -> str:  # the value as a scene file spells it
+        if self.kind == "fixed":
+            return f"{self.angle:g}"
+        return f"{{toward = {list(self.point)}}}" if self.kind == "toward" else f'"{self.kind}"'
+
+
+def positions(spec: Placement, count: int, seed: int, keys: np.ndarray) -> np.ndarray:
     """``(count, 3)`` ground positions for a validated placement table (see scene_schema.PLACEMENT)."""
-    kind = spec["kind"]
-    origin = np.asarray(spec["origin"], dtype=np.float64)
+    kind = spec.kind
+    origin = np.asarray(spec.origin, dtype=np.float64)
     if count == 0:
         return np.zeros((0, 3))
     if kind == "grid":
-        cols = spec["columns"] or max(1, math.ceil(math.sqrt(count)))
+        cols = spec.columns or max(1, math.ceil(math.sqrt(count)))
         rows = math.ceil(count / cols)
         k = np.arange(count)
-        x = (k % cols - (cols - 1) / 2) * spec["spacing"]
-        z = (k // cols - (rows - 1) / 2) * spec["spacing"]
+        x = (k % cols - (cols - 1) / 2) * spec.spacing
+        z = (k // cols - (rows - 1) / 2) * spec.spacing
         return origin + np.stack([x, np.zeros(count), z], axis=1)
     if kind in ("random", "disc"):
         return origin + _scatter(spec, count, seed, keys)
     if kind == "line":
-        a, b = np.asarray(spec["start"]), np.asarray(spec["end"])
+        a, b = np.asarray(spec.start), np.asarray(spec.end)
         s = np.linspace(0, 1, count) if count > 1 else np.array([0.5])
         return a + s[:, None] * (b - a)
     if kind == "path":
-        return _along_path(np.asarray(spec["points"], dtype=np.float64), count)[0]
-    pos = np.asarray(spec["positions"], dtype=np.float64)
+        return _along_path(np.asarray(spec.points, dtype=np.float64), count)[0]
+    pos = np.asarray(spec.positions, dtype=np.float64)
     if len(pos) < count:
         raise ValueError(f"placement: {len(pos)} positions listed for {count} characters")
     return pos[:count]
@@ -47,18 +83,18 @@ def positions(spec: dict, count: int, seed: int, keys: np.ndarray) -> np.ndarray
 
 def _scatter(spec, count, seed, keys):
     """Uniform in a rectangle or disc, rejecting points nearer than ``min_spacing`` (bounded tries)."""
-    min_d = spec["min_spacing"]
+    min_d = spec.min_spacing
     out = np.zeros((count, 3))
     placed = 0
     for k in range(count):
         for attempt in range(64):
             u = uniform01(seed, f"placement.{attempt}.u", keys[k:k + 1])[0]
             v = uniform01(seed, f"placement.{attempt}.v", keys[k:k + 1])[0]
-            if spec["kind"] == "random":
-                w, d = spec["size"]
+            if spec.kind == "random":
+                w, d = spec.size
                 p = np.array([(u - 0.5) * w, 0.0, (v - 0.5) * d])
             else:
-                r = spec["radius"] * math.sqrt(u)
+                r = spec.radius * math.sqrt(u)
                 p = np.array([r * math.cos(2 * math.pi * v), 0.0, r * math.sin(2 * math.pi * v)])
             if min_d <= 0 or placed == 0 or np.min(np.linalg.norm(out[:placed] - p, axis=1)) >= min_d:
                 break
@@ -78,23 +114,23 @@ def _along_path(points, count):
     return pos, seg[k]
 
 
-def headings(spec: dict, placement: dict, pos: np.ndarray, seed: int, keys: np.ndarray) -> np.ndarray:
+def headings(spec: Facing, placement: Placement, pos: np.ndarray, seed: int, keys: np.ndarray) -> np.ndarray:
     """Heading angles (radians about +Y, 0 faces +Z) for each character."""
     n = len(pos)
-    kind = spec["kind"]
+    kind = spec.kind
     if kind == "fixed":
-        return np.full(n, math.radians(spec["angle"]))
+        return np.full(n, math.radians(spec.angle))
     if kind == "random":
         return 2 * math.pi * uniform01(seed, "facing", keys)
     if kind == "toward":
-        d = np.asarray(spec["point"]) - pos
+        d = np.asarray(spec.point) - pos
         return np.arctan2(d[:, 0], d[:, 2])
     # along: the direction of the line or path, else +Z
-    if placement["kind"] == "line":
-        d = np.asarray(placement["end"]) - np.asarray(placement["start"])
+    if placement.kind == "line":
+        d = np.asarray(placement.end) - np.asarray(placement.start)
         return np.full(n, math.atan2(d[0], d[2]))
-    if placement["kind"] == "path":
-        _, d = _along_path(np.asarray(placement["points"], dtype=np.float64), n)
+    if placement.kind == "path":
+        _, d = _along_path(np.asarray(placement.points, dtype=np.float64), n)
         return np.arctan2(d[:, 0], d[:, 2])
     return np.zeros(n)
 

@@ -9,6 +9,7 @@ from systems.clock import MODES as _CLOCK
 
 from .errors import ApiError, did_you_mean
 from .masks import JointMask
+from .placement import Facing, Placement
 from .props import PROCEDURAL_PROPS
 from .random import Choice, Normal, Pick, Uniform
 from .schema import Problem, Table, boolean, custom, list_of, number, show, string, vector
@@ -195,17 +196,17 @@ PLACEMENT = Table({
                       example="[[0, 0, 0], [5, 0, 5]]"),
     "positions": list_of(vector(3), default=None, doc="one position per character (list)"),
 }, doc="Where the group's characters stand. Positions are on the ground (y = 0 unless given).",
-    extra=_placement_extra)
+    extra=_placement_extra, into=Placement)
 
 
 def _facing(value, path, problems):
     if _is_number(value):
-        return {"kind": "fixed", "angle": float(value)}
+        return Facing("fixed", angle=float(value))
     if value in ("random", "along"):
-        return {"kind": value}
+        return Facing(value)
     if isinstance(value, dict) and set(value) == {"toward"} and isinstance(value["toward"], list) \
             and len(value["toward"]) == 3 and all(_is_number(v) for v in value["toward"]):
-        return {"kind": "toward", "point": [float(v) for v in value["toward"]]}
+        return Facing("toward", point=[float(v) for v in value["toward"]])
     problems.append(Problem(path, 'expected an angle in degrees, "random", "along" or {toward = [x, y, z]}, got '
                                   f"{show(value)}"))
     return None
@@ -309,7 +310,7 @@ CROWD = Table({
     "count": number(1, integer=True, low=0, doc="number of characters"),
     "seed": number(None, integer=True, doc="seed of the group's random choices (default: from the scene seed)"),
     "placement": PLACEMENT,
-    "facing": custom('angle, "random", "along" or {toward = [x, y, z]}', _facing, {"kind": "fixed", "angle": 0.0},
+    "facing": custom('angle, "random", "along" or {toward = [x, y, z]}', _facing, Facing("fixed", angle=0.0),
                      doc="heading about the up axis; 0 faces +z", unit="degrees", example='"random"'),
     "clip": clip_choice(None, doc="clip of layer 0 (none: the rest pose)"),
     "time": dist(0.0, doc="start time on the clip (per character)", unit="s", example="{uniform = [0, 1]}"),

@@ -64,6 +64,7 @@ class Table:
     entry: "Table | None" = None  # a table of user-named entries ([models.NAME]) of this Table
     extra: Callable | None = None  # cross-key check(cleaned, path, problems)
     default: Any = field(default=MISSING)
+    into: Callable | None = None  # the validated table becomes into(**cleaned), a typed scene object
 
 
 def _join(path, key):
@@ -107,7 +108,7 @@ def validate(doc: dict, table: Table, path: str = "", problems: list | None = No
             out[key] = None
     if table.extra is not None:
         table.extra(out, path, problems)
-    return out
+    return table.into(**out) if table.into is not None else out
 
 
 def _check(spec, value, path, problems):
