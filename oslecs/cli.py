@@ -6,9 +6,11 @@ import argparse
 import importlib
 import logging
 import os
+import signal
 import sys
 from pathlib import Path
 
+from . import interrupts
 from .errors import OslecsError
 
 EXAMPLES = {
@@ -36,6 +38,8 @@ def _info(args) -> int:
 
 
 def _validate(args) -> int:
+    from .limits import format_bytes
+    from .runner import check_output, check_resources
     from .scene import SceneError, read_scene
 
     try:
@@ -44,9 +48,12 @@ def _validate(args) -> int:
         print(e.report(), file=sys.stderr)
         return 2
     _print_warnings(scene)
+    need = check_resources(scene, max_memory=args.max_memory)
+    check_output(scene.output["path"])
     groups = scene.crowd
     print(f"{args.scene}: ok: {len(groups)} crowd group(s), {sum(g['count'] for g in groups)} characters, "
-          f"models {', '.join(scene.models)}" + (f"; {len(scene.warnings)} warning(s)" if scene.warnings else ""))
+          f"models {', '.join(scene.models)}, about {format_bytes(need)} of memory"
+          + (f"; {len(scene.warnings)} warning(s)" if scene.warnings else ""))
     return 0
 
 
@@ -63,7 +70,8 @@ def _run(args) -> int:
     resolution = parse_resolution(args.resolution) if args.resolution else None
     scene = read_scene(args.scene, assets=args.assets)
     _print_warnings(scene)
-    summary = run_scene(scene, out=args.out, frames=frames, resolution=resolution, quiet=args.quiet)
+    summary = run_scene(scene, out=args.out, frames=frames, resolution=resolution, quiet=args.quiet,
+                        max_memory=args.max_memory)
     if not args.quiet:
         print(f"wrote {summary['output']}: {summary['frames']} frames of {summary['characters']} characters in "
               f"{summary['total_s']:.1f} s; per frame: animation {summary['animation']:.1f} ms, rendering "
@@ -85,17 +93,19 @@ def _load_model(path):
 def _retarget(args) -> int:
     from .errors import ApiError
     from .jointmap import auto_map
+    from .runner import check_output
 
     out = args.out
     if out and not out.lower().endswith((".bvh", ".glb")):
         raise ApiError(f"--out {out!r}: expected a .bvh or .glb file name")
+    if out:
+        check_output(out)  # before the work, not after it
     if args.preview:
-        from pathlib import Path
-
         from .video import WRITER_EXTENSIONS
 
         if Path(args.preview).suffix.lower() not in WRITER_EXTENSIONS:
             raise ApiError(f"--preview {args.preview!r}: expected a .mp4 or .gif file, or a folder name (PNG frames)")
+        check_output(args.preview)
     overrides = {}
     for item in args.map or []:
         if "=" not in item:
@@ -192,6 +202,22 @@ def _bench(args) -> int:
     return harness.run_from_args(args)
 
 
+def _bytes(text: str) -> int:
+    from .limits import parse_bytes
+
+    try:
+        return parse_bytes(text)
+    except (ValueError, IndexError):
+        raise argparse.ArgumentTypeError(f"expected a size such as 8G, 512M or 2000000 (bytes), got {text!r}") \
+            from None
+
+
+def _memory_option(p) -> None:
+    p.add_argument("--max-memory", metavar="SIZE", type=_bytes,
+                   help="refuse a run estimated to need more memory than this (e.g. 8G, 512M; default: the "
+                        "memory available on this machine)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="oslecs", description="Animate and render crowds of skinned characters.")
     parser.add_argument("-v", "--verbose", action="count", default=0,
@@ -207,6 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--assets", metavar="DIR", help="asset root for model paths (default: $OSLECS_ASSETS or "
                                                    "../shared/assets)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    _memory_option(p)
     p.set_defaults(func=_run)
     p = sub.add_parser("validate", help="check a scene file without rendering",
                        description="Check a scene file: every key, value, model file, clip and joint name. Prints "
@@ -214,6 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog=EXAMPLES["validate"], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scene", help="scene file (.toml)")
     p.add_argument("--assets", metavar="DIR", help="asset root for model paths")
+    _memory_option(p)
     p.set_defaults(func=_validate)
     p = sub.add_parser("info", help="print a model's joints, clips and mesh sizes",
                        description="Load a BVH, glTF/GLB or MD5 file and print its joints, clips and mesh sizes.",
@@ -273,13 +301,16 @@ def main(argv=None) -> int:
         level = log.level
         log.setLevel(logging.INFO if args.verbose == 1 else logging.DEBUG)
     try:
-        return args.func(args)
+        with interrupts.install():  # SIGTERM and SIGHUP stop the command as Ctrl-C does
+            return args.func(args)
     except OslecsError as e:
         print(f"oslecs {args.command}: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"oslecs {args.command}: interrupted; nothing written", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        signum = getattr(e, "signum", signal.SIGINT)
+        name = signal.Signals(signum).name
+        print(f"oslecs {args.command}: interrupted ({name}); nothing written", file=sys.stderr)
+        return 128 + int(signum)
     except Exception as e:  # an internal error: say so in one line, with the traceback on request
         if os.environ.get("OSLECS_DEBUG"):
             raise

@@ -49,5 +49,10 @@ def did_you_mean(word, options, cutoff: float = 0.6) -> str:
     return f'; did you mean "{close[0]}"?' if close else ""
 
 
+class ResourceError(OslecsError, MemoryError):
+    """A request would need more memory (or disk, or frames) than its limit allows; nothing was
+    allocated or written."""
+
+
 class FormatWarning(UserWarning):
     """A file was readable but not quite as its format says (e.g. more frames than declared)."""

@@ -6,8 +6,8 @@ OpenGL or pyrender is imported; with :mod:`oslecs.render` it is the only module 
 
 from __future__ import annotations
 
-import logging
 import ctypes
+import logging
 import os
 import time
 import warnings

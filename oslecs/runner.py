@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import interrupts
 from .errors import ApiError
 from .placement import UP_ROTATIONS, headings, placement_matrices, positions
 from .random import Pick, draw_value, uniform01
@@ -272,10 +273,109 @@ def parse_resolution(text: str):
     return w, h
 
 
+def memory_estimate(scene: Scene, *, resolution: tuple[int, int] | None = None, frames: tuple[int, int] | None = None,
+                    out: str | os.PathLike | None = None) -> list:
+    """What a run of ``scene`` will allocate, before anything is: ``[(what, bytes)]``, largest first.
+
+    Per model: its characters' table rows (every column of systems.columns, at the table's
+    capacity: it grows by doubling), and the renderer's vertex, colour and index buffers (one
+    slot per character, rounded up to a power of two); then the frame buffers, and a GIF's frames
+    (kept in memory until it is encoded). Models already loaded are not counted.
+    """
+    from .limits import format_bytes, row_bytes
+    from .render_gl import capacity
+
+    data = scene.data
+    o = data["output"]
+    width, height = resolution or (int(o["resolution"][0]), int(o["resolution"][1]))
+    rng = frame_range(scene, frames)
+    counts, layers = {}, {}
+    for g in data["crowd"]:
+        loco = len(g["locomotion"]["clips"] or [])
+        need = max(loco, 1) + len(g["layers"]) + len(g["actions"])
+        counts[g["model"]] = counts.get(g["model"], 0) + g["count"]
+        layers[g["model"]] = max(layers.get(g["model"], 2), need)
+        for att in g["attachments"]:
+            counts[att["model"]] = counts.get(att["model"], 0) + math.ceil(g["count"] * att["fraction"])
+            layers.setdefault(att["model"], 2)
+    parts = []
+    for name, n in counts.items():
+        model = scene.models.get(name)
+        if model is None or n == 0:
+            continue
+        j, v, t = model.skeleton.num_joints, model.mesh.num_vertices, model.mesh.num_triangles
+        cap = 16
+        while cap < n:
+            cap *= 2
+        each = row_bytes(layers[name], j, v)
+        parts.append((f"{n:,} characters of model {name!r} ({format_bytes(each)} each)", cap * each))
+        slot = v * (3 + 3 + 4 + 4 + (2 if model.mesh.uvs is not None else 0)) * 4 + t * 3 * (8 + 4)
+        parts.append((f"the renderer's buffers for model {name!r}", capacity(n) * slot))
+    parts.append((f"{width}x{height} frame buffers", width * height * (4 + 4 + 3 + 3)))
+    path = Path(out or o["path"])
+    if path.suffix.lower() == ".gif":
+        parts.append((f"{len(rng):,} GIF frames held until encoded", len(rng) * width * height * 3 * 2))
+    return sorted(parts, key=lambda p: -p[1])
+
+
+def check_resources(scene: Scene, *, resolution=None, frames=None, out=None, max_memory: int | None = None) -> int:
+    """Refuse (:class:`~oslecs.errors.ResourceError`) a run that would not fit in memory
+    (``max_memory`` bytes; default: what the machine has available); returns the estimate."""
+    from .limits import MemoryBudget, format_bytes
+
+    parts = memory_estimate(scene, resolution=resolution, frames=frames, out=out)
+    total = sum(b for _, b in parts)
+    shown = ", ".join(f"{what}: {format_bytes(b)}" for what, b in parts[:3])
+    MemoryBudget(max_memory).check(total, f"{scene.path}: the run ({shown})")
+    return total
+
+
+def check_output(path: str | os.PathLike, *, estimate: int = 0) -> None:
+    """Before any work: the output's folder exists and takes a new file (a probe is created and
+    removed), and its free space holds ``estimate`` bytes."""
+    import shutil
+    import uuid
+
+    from .errors import ResourceError
+
+    path = Path(path)
+    folder = path.parent
+    if not folder.is_dir():
+        raise ApiError(f"{path}: the folder {folder} does not exist" if not folder.exists()
+                       else f"{path}: {folder} is not a folder")
+    if path.is_dir() and path.suffix:
+        raise ApiError(f"{path}: is a folder; a {path.suffix} output is one file")
+    probe = folder / f".{path.name}.probe-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    try:
+        probe.mkdir()
+        probe.rmdir()
+    except OSError as e:
+        raise ApiError(f"{path}: cannot write in {folder}: {e.strerror or e}") from None
+    free = shutil.disk_usage(folder).free
+    if estimate > free:
+        from .limits import format_bytes
+
+        raise ResourceError(f"{path}: the output needs about {format_bytes(estimate)} and {folder} has "
+                            f"{format_bytes(free)} free")
+
+
+def output_size_estimate(path: str | os.PathLike, width: int, height: int, frames: int) -> int:
+    """A generous estimate of an output's size in bytes (H.264 at crf 18: about 0.1 byte a pixel
+    a frame; PNG at level 1: 1.5; GIF: 1), for the free-space check."""
+    per_pixel = {".mp4": 0.1, ".m4v": 0.1, ".gif": 1.0}.get(Path(path).suffix.lower(), 1.5)
+    return int(width * height * frames * per_pixel)
+
+
 def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tuple[int, int] | None = None,
-              resolution: tuple[int, int] | None = None, quiet: bool = False, effect_kinds: dict | None = None) -> dict:
-    """Render ``scene`` to its output (or ``out``); returns the timing summary (ms per frame)."""
+              resolution: tuple[int, int] | None = None, quiet: bool = False, effect_kinds: dict | None = None,
+              max_memory: int | None = None) -> dict:
+    """Render ``scene`` to its output (or ``out``); returns the timing summary (ms per frame).
+
+    Everything that can be known before the first frame is checked first (the output's type,
+    size and frame range, that its folder takes a file and has room, that the run fits in
+    ``max_memory`` bytes or the machine's available memory); nothing is written until then."""
     from .render import Renderer
+    from .scene_schema import output_problems
     from .video import open_writer
 
     data = scene.data
@@ -285,56 +385,68 @@ def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tup
     dt = 1.0 / fps
     rng = frame_range(scene, frames)
     path = Path(out or o["path"])
+    keys = ("--out" if out else "output.path", "--resolution" if resolution else "output.resolution",
+            "--frames" if frames else "output.frames")
+    found = output_problems(path, (width, height), fps, (rng.start, rng.stop), keys)
+    if found:
+        raise ApiError("; ".join(f"{key}: {message}" for key, message in found))
+    check_resources(scene, resolution=(width, height), frames=frames, out=path, max_memory=max_memory)
+    check_output(path, estimate=output_size_estimate(path, width, height, len(rng)))
     ground = data["ground"]
     detail = data["level_of_detail"]
     reduce_rates, share_poses = max(detail["update_every"]) > 1, max(detail["share_step"]) > 0
     lights = _lights(data["lights"])
-    t_build = _time.perf_counter()
-    run = build(scene, effect_kinds)
-    build_ms = (_time.perf_counter() - t_build) * 1e3
-    _log.info("%s: %d characters of %d models built in %.0f ms; frames %d to %d at %dx%d to %s", scene.path,
-              run.world.count(), len(run.world.models), build_ms, rng.start, rng.stop - 1, width, height, path)
-    timings = {"animation": [], "rendering": [], "encoding": []}
-    bar = None
-    with Renderer(width, height, background=tuple(o["background"][:3]), ground=ground["enabled"],
-                  ground_color=tuple(ground["color"][:3]), ground_size=ground["size"] or None,
-                  shadows=ground["shadows"]) as renderer:
-        for model, (ids, rgb) in run.tints.items():
-            renderer.set_tint(model, ids, rgb)
-        with open_writer(path, fps=fps, size=(width, height)) as writer:
-            if not quiet:
-                from tqdm.auto import tqdm  # a widget in notebooks, a text bar in a terminal
+    with interrupts.deferred():  # a signal stops the run at the next frame (oslecs.interrupts)
+        t_build = _time.perf_counter()
+        run = build(scene, effect_kinds)
+        build_ms = (_time.perf_counter() - t_build) * 1e3
+        _log.info("%s: %d characters of %d models built in %.0f ms; frames %d to %d at %dx%d to %s", scene.path,
+                  run.world.count(), len(run.world.models), build_ms, rng.start, rng.stop - 1, width, height, path)
+        timings = {"animation": [], "rendering": [], "encoding": []}
+        bar = None
+        with Renderer(width, height, background=tuple(o["background"][:3]), ground=ground["enabled"],
+                      ground_color=tuple(ground["color"][:3]), ground_size=ground["size"] or None,
+                      shadows=ground["shadows"]) as renderer:
+            for model, (ids, rgb) in run.tints.items():
+                renderer.set_tint(model, ids, rgb)
+            with open_writer(path, fps=fps, size=(width, height)) as writer:
+                if not quiet:
+                    from tqdm.auto import tqdm  # a widget in notebooks, a text bar in a terminal
 
-                bar = tqdm(total=len(rng), unit="frame", file=sys.stderr, dynamic_ncols=True, leave=True)
-            try:
-                for f in range(rng.stop):
-                    t0 = _time.perf_counter()
-                    now = f * dt
-                    run.fire_actions(now)
-                    if f:
-                        run.travel(dt)
-                    if reduce_rates or share_poses:
-                        eye = camera_at(run, now, width / height).position
-                        if reduce_rates:
-                            run.world.set_update_rate_by_distance(eye, detail["distances"], detail["update_every"])
-                        if share_poses:
-                            run.world.set_pose_sharing_by_distance(eye, detail["distances"], detail["share_step"])
-                    run.world.step(dt if f else 0.0)
-                    t1 = _time.perf_counter()
-                    if f < rng.start:
-                        continue
-                    frame = renderer.render(run.world, camera_at(run, now, width / height), lights)
-                    t2 = _time.perf_counter()
-                    writer.write(frame)
-                    t3 = _time.perf_counter()
-                    timings["animation"].append(t1 - t0)
-                    timings["rendering"].append(t2 - t1)
-                    timings["encoding"].append(t3 - t2)
+                    bar = tqdm(total=len(rng), unit="frame", file=sys.stderr, dynamic_ncols=True, leave=True)
+                try:
+                    for f in range(rng.stop):
+                        interrupts.check()
+                        t0 = _time.perf_counter()
+                        now = f * dt
+                        run.fire_actions(now)
+                        if f:
+                            run.travel(dt)
+                        if reduce_rates or share_poses:
+                            eye = camera_at(run, now, width / height).position
+                            if reduce_rates:
+                                run.world.set_update_rate_by_distance(eye, detail["distances"], detail["update_every"])
+                            if share_poses:
+                                run.world.set_pose_sharing_by_distance(eye, detail["distances"], detail["share_step"])
+                        run.world.step(dt if f else 0.0)
+                        t1 = _time.perf_counter()
+                        if f < rng.start:
+                            continue
+                        frame = renderer.render(run.world, camera_at(run, now, width / height), lights)
+                        t2 = _time.perf_counter()
+                        writer.write(frame)
+                        t3 = _time.perf_counter()
+                        timings["animation"].append(t1 - t0)
+                        timings["rendering"].append(t2 - t1)
+                        timings["encoding"].append(t3 - t2)
+                        if bar is not None:
+                            bar.update(1)
+                    interrupts.check()
+                    writer.close()
+                    interrupts.forget()  # a signal while the output was being finished: it is complete
+                finally:
                     if bar is not None:
-                        bar.update(1)
-            finally:
-                if bar is not None:
-                    bar.close()
+                        bar.close()
     summary = {k: float(np.median(v) * 1e3) if v else 0.0 for k, v in timings.items()}  # median: warm-up aside
     summary.update(frames=len(rng), build_ms=build_ms, output=str(path),
                    characters=run.world.count(), total_s=float(sum(map(sum, timings.values()))) + build_ms / 1e3)

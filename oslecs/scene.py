@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import tomllib
@@ -14,7 +15,6 @@ from .props import PROCEDURAL_PROPS
 from .random import Pick
 from .scene_schema import SCENE
 from .schema import Problem, validate
-from .video import WRITER_EXTENSIONS
 
 PROCEDURAL = {"procedural:humanoid"} | {f"procedural:{name}" for name in PROCEDURAL_PROPS}
 
@@ -154,8 +154,10 @@ def read_scene(path: str | os.PathLike, *, assets: str | os.PathLike | None = No
     except tomllib.TOMLDecodeError as e:
         m = re.search(r"line (\d+)", str(e))
         raise SceneError(path, [Problem("", f"TOML syntax error: {e}", int(m.group(1)) if m else None)]) from None
-    problems: list = []
+    problems: list = _non_finite(doc)
+    reported = [p.path for p in problems]
     data = validate(doc, SCENE, "", problems)
+    problems = problems[:len(reported)] + [p for p in problems[len(reported):] if not _above(p.path, reported)]
     scene = Scene(path=path, data=data)
     if not problems:  # the keys are sound: check across them, then find and load the files
         _check_references(scene, problems)
@@ -166,6 +168,22 @@ def read_scene(path: str | os.PathLike, *, assets: str | os.PathLike | None = No
     if problems:
         raise SceneError(path, problems)
     return scene
+
+
+def _non_finite(value, path="") -> list:
+    """A problem for every nan or inf in the parsed document (TOML has them; no key takes one)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return [Problem(path, f"expected a finite number, got {value}")]
+    if isinstance(value, dict):
+        return [p for k, v in value.items() for p in _non_finite(v, f"{path}.{k}" if path else k)]
+    if isinstance(value, list):
+        return [p for i, v in enumerate(value) for p in _non_finite(v, f"{path}[{i}]")]
+    return []
+
+
+def _above(path: str, reported: list) -> bool:
+    """``path`` is one of ``reported`` or holds one of them (its problem is theirs, said already)."""
+    return any(r == path or r.startswith(path + ".") or r.startswith(path + "[") for r in reported)
 
 
 def _did_you_mean(word, options):
@@ -187,18 +205,6 @@ def _check_references(scene: Scene, problems: list) -> None:
                                         f"no model named {att['model']!r} in [models]"
                                         f"{_did_you_mean(att['model'], data['models'])}"))
     _check_carry_cycles(data["crowd"], problems)
-    out = data["output"]
-    ext = Path(out["path"]).suffix.lower()
-    if ext not in WRITER_EXTENSIONS:
-        problems.append(Problem("output.path", f"unknown output type {ext!r}; expected .mp4, .gif or a folder name "
-                                               "(PNG frames)"))
-    w, h = out["resolution"]
-    if w != int(w) or h != int(h) or w < 16 or h < 16:
-        problems.append(Problem("output.resolution", f"expected whole numbers of pixels >= 16, got {[w, h]}"))
-    if out["frames"] is not None:
-        a, b = out["frames"]
-        if a != int(a) or b != int(b) or not 0 <= a < b:
-            problems.append(Problem("output.frames", f"expected [first, end) with 0 <= first < end, got {[a, b]}"))
 
 
 def _resolve(scene: Scene, problems: list, assets, load_models: bool) -> None:

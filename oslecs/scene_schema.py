@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from pathlib import Path
 
 from systems.blending import BLEND_MODES as _BLEND
 from systems.clock import MODES as _CLOCK
 
 from .errors import ApiError, did_you_mean
+from .limits import MAX_FRAMES, MAX_LAYERS, MAX_SIDE
 from .masks import JointMask
 from .placement import Facing, Placement
 from .props import PROCEDURAL_PROPS
 from .random import Choice, Normal, Pick, Uniform
 from .schema import Problem, Table, boolean, custom, list_of, number, show, string, vector
+from .video import WRITER_EXTENSIONS
 
 PLACEMENTS = ("grid", "random", "disc", "line", "path", "list")
 BLEND_MODES = tuple(_BLEND)  # the stages' own vocabularies: what the World accepts
@@ -21,7 +25,7 @@ UP_AXES = ("+Y", "+Z", "-Y", "-Z", "+X", "-X")
 
 
 def _is_number(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _distribution(value, path, problems, *, of="number"):
@@ -305,6 +309,19 @@ ATTACHMENT = Table({
        "prop's origin is at the joint and its up axis along the joint's y axis.", array=True,
     extra=_attachment_extra)
 
+def _crowd_extra(out, path, problems):
+    place, count = out.get("placement"), out.get("count")
+    capacity = place.capacity() if isinstance(place, Placement) else None
+    if capacity is not None and isinstance(count, int) and capacity < count:
+        problems.append(Problem(f"{path}.placement.positions", f"{capacity} position{'s' * (capacity != 1)} listed "
+                                                               f"for {count} characters (count); give one each"))
+    loco = out.get("locomotion") or {}
+    layers = max(len(loco.get("clips") or []), 1) + len(out.get("layers") or []) + len(out.get("actions") or [])
+    if layers > MAX_LAYERS:
+        problems.append(Problem(f"{path}.layers", f"{layers} animation layers (locomotion clips, layers and actions); "
+                                                  f"at most {MAX_LAYERS}"))
+
+
 CROWD = Table({
     "model": string(None, doc="name of a [models.NAME] table", required=True),
     "count": number(1, integer=True, low=0, doc="number of characters"),
@@ -325,7 +342,7 @@ CROWD = Table({
     "actions": ACTION,
     "effects": EFFECT,
     "attachments": ATTACHMENT,
-}, doc="A group of characters of one model.", array=True, required=True)
+}, doc="A group of characters of one model.", array=True, required=True, extra=_crowd_extra)
 
 def _joint_pairs(value, path, problems):
     """``{target joint = "source joint"}``; an empty string leaves the target joint unmapped."""
@@ -393,6 +410,41 @@ GROUND = Table({
     "shadows": string("contact", doc="contact darkening under characters, or none", choices=("contact", "none")),
 }, doc="The ground plane.")
 
+def output_problems(path: str, resolution, fps, frames, keys=("output.path", "output.resolution", "output.frames")):
+    """What is wrong with an output of ``resolution`` (w, h) pixels and ``frames`` (first, end) at
+    ``fps`` to ``path``: ``[(key, message)]``; ``keys`` name the scene keys (or CLI options) reported."""
+    out = []
+    ext = Path(str(path)).suffix.lower()
+    if ext not in WRITER_EXTENSIONS:
+        out.append((keys[0], f"unknown output type {ext!r}; expected .mp4, .gif or a folder name (PNG frames)"))
+    w, h = resolution
+    if w != int(w) or h != int(h) or not 16 <= w <= MAX_SIDE or not 16 <= h <= MAX_SIDE:
+        out.append((keys[1], f"expected whole numbers of pixels from 16 to {MAX_SIDE}, got {show([w, h])}"))
+    elif ext in (".mp4", ".m4v") and (w % 2 or h % 2):
+        out.append((keys[1], f"H.264 video (.mp4) needs an even width and height, got {int(w)}x{int(h)}; use "
+                             f"{int(w) + int(w) % 2}x{int(h) + int(h) % 2}, or write .gif or PNG frames"))
+    a, b = frames
+    if a != int(a) or b != int(b) or not 0 <= a < b:
+        out.append((keys[2], f"expected [first, end) with 0 <= first < end, got {show([a, b])}"))
+    elif b > MAX_FRAMES:
+        out.append((keys[2], f"{int(b)} frames; at most {MAX_FRAMES:,} (a longer run: render it in parts with "
+                             "--frames A:B)"))
+    return out
+
+
+def _output_extra(out, path, problems):
+    if out.get("resolution") is None or out.get("fps") is None or out.get("duration") is None:
+        return
+    frames = out["frames"] if out.get("frames") is not None else (0, round(out["duration"] * out["fps"]))
+    if out.get("frames") is None and frames[1] < 1:
+        problems.append(Problem("output.duration", f"expected at least one frame ({1 / out['fps']:.3g} s at "
+                                                   f"{out['fps']:g} fps), got {show(out['duration'])} s"))
+        frames = (0, 1)
+    keys = ("output.path", "output.resolution", "output.frames" if out.get("frames") is not None else "output.duration")
+    for key, message in output_problems(out.get("path") or "", out["resolution"], out["fps"], frames, keys):
+        problems.append(Problem(key, message))
+
+
 OUTPUT = Table({
     "path": string("out.mp4", doc="output file: .mp4 (H.264), .gif, or a folder name without extension (PNG frames)"),
     "resolution": vector(2, [640.0, 360.0], doc="width and height in pixels", example="[1280, 720]"),
@@ -400,7 +452,7 @@ OUTPUT = Table({
     "duration": number(5.0, doc="length of the run", unit="s", low=0),
     "frames": vector(2, None, doc="frame range [first, end) instead of duration"),
     "background": color([0.78, 0.84, 0.9], doc="background colour"),
-}, doc="What is rendered and where it goes.")
+}, doc="What is rendered and where it goes.", extra=_output_extra)
 
 def _detail_extra(out, path, problems):
     d = out.get("distances") or []

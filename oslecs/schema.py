@@ -80,6 +80,7 @@ def validate(doc: dict, table: Table, path: str = "", problems: list | None = No
     if table.entry is not None:  # a table of named entries
         return {name: validate(value, table.entry, _join(path, name), problems) for name, value in doc.items()}
     out = {"params": {}} if table.open_keys is not None else {}
+    before = len(problems)
     for key, value in doc.items():
         spec = table.keys.get(key)
         if spec is None and table.open_keys is not None:
@@ -106,7 +107,7 @@ def validate(doc: dict, table: Table, path: str = "", problems: list | None = No
             out[key] = spec.default
         else:
             out[key] = None
-    if table.extra is not None:
+    if table.extra is not None and len(problems) == before:  # checks across keys need sound keys
         table.extra(out, path, problems)
     return table.into(**out) if table.into is not None else out
 

@@ -14,6 +14,7 @@ from systems.columns import Columns, column_specs
 from systems.schedule import FRAME
 
 from .errors import ApiError
+from .limits import MAX_LAYERS, MemoryBudget, format_bytes, row_bytes
 from .model import Model, SkinnedMesh
 from .runtime import ModelRuntime
 
@@ -37,8 +38,9 @@ class Table:
         Entity id of each row.
     """
 
-    def __init__(self, model: Model, layers: int):
+    def __init__(self, model: Model, layers: int, budget: MemoryBudget | None = None):
         self.model = model
+        self.budget = budget  # checked before every allocation (oslecs.limits.MemoryBudget)
         self.runtime = ModelRuntime(model)
         self.count = 0
         self.layers = layers
@@ -54,6 +56,11 @@ class Table:
         self.shared = None  # this frame's shared poses, written by share_poses
         self.skin_due = None  # held rows moved this frame (systems.update_rate.move_held_poses)
         self.reserve(_MIN_CAPACITY)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the table's columns (every row of its capacity)."""
+        return self.capacity * row_bytes(self.layers, self.runtime.num_joints, self.runtime.num_vertices)
 
     def _specs(self, layers: int) -> dict:
         rt = self.runtime
@@ -81,6 +88,13 @@ class Table:
         if capacity <= self.capacity and layers == self.layers:
             return
         capacity = max(capacity, self.capacity)
+        if layers > MAX_LAYERS:
+            raise ApiError(f"layer {layers - 1}: at most {MAX_LAYERS} layers per character (0 to {MAX_LAYERS - 1})")
+        if self.budget is not None:
+            rt = self.runtime
+            each = row_bytes(layers, rt.num_joints, rt.num_vertices)
+            self.budget.check(capacity * each, f"{capacity:,} characters of {self.model.name!r} ({format_bytes(each)} "
+                                               f"each, {layers} layers)")
         new = self._allocate(capacity, layers)
         n = self.count
         for name, arr in self.columns.items():

@@ -1,9 +1,13 @@
 """Frame writers (H.264 MP4, PNG sequence, GIF) that only ever leave complete output behind.
 
-Every writer works on a temporary beside its output (``.NAME.partial-XXXX``) and moves it into
-place in :meth:`FrameWriter.close`; leaving a ``with`` block by an exception (KeyboardInterrupt
-included) or calling :meth:`FrameWriter.abort` removes the temporary, and whatever was at the
-output path before stays untouched. Frames are ``(height, width, 3) uint8`` RGB arrays, row 0 at
+Every writer works on a temporary beside its output (``.NAME.partial-PID-XXXXXXXX``) and moves it
+into place in :meth:`FrameWriter.close`; leaving a ``with`` block by an exception (KeyboardInterrupt
+included, and the CLI turns SIGTERM and SIGHUP into one) or calling :meth:`FrameWriter.abort`
+removes the temporary, and whatever was at the output path before stays untouched. A temporary
+left by a process that was killed outright (SIGKILL, power loss) is recognised by the process id
+in its name and removed by the next writer opened in that folder. The ffmpeg encoder runs in its
+own process group (a Ctrl-C in the terminal reaches only oslecs, which ends it) and, on Linux,
+is killed by the kernel if the thread that started it dies. Frames are ``(height, width, 3) uint8`` RGB arrays, row 0 at
 the top, all of one size; :func:`open_writer` picks a writer by the output's extension.
 
 No GL here: frames usually come from :class:`oslecs.render.Renderer`.
@@ -11,8 +15,12 @@ No GL here: frames usually come from :class:`oslecs.render.Renderer`.
 
 from __future__ import annotations
 
+import logging
 import os
+import re
 import shutil
+import sys
+import threading
 import uuid
 from pathlib import Path
 
@@ -20,7 +28,41 @@ import numpy as np
 
 from .errors import ApiError
 
-__all__ = ["FrameWriter", "Mp4Writer", "PngSequenceWriter", "GifWriter", "open_writer"]
+__all__ = ["FrameWriter", "Mp4Writer", "PngSequenceWriter", "GifWriter", "open_writer", "remove_stale_partials"]
+
+_log = logging.getLogger(__name__)
+# .NAME.partial-PID-XXXXXXXX[.ext] (a writer's temporary), .NAME.old-PID-XXXXXXXX (a replaced PNG folder)
+_TEMPORARY = re.compile(r"^\..+\.(?:partial|old|probe)-(\d+)-[0-9a-f]{8}(?:\.[A-Za-z0-9]+)?$")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True  # someone else's process (or not a pid we can ask about): leave its files alone
+    return True
+
+
+def remove_stale_partials(folder: str | os.PathLike) -> list:
+    """Remove the temporaries that writers of processes no longer running left in ``folder``
+    (killed before they could clean up); returns the paths removed."""
+    removed = []
+    try:
+        entries = list(Path(folder).iterdir())
+    except OSError:
+        return removed
+    for entry in entries:
+        m = _TEMPORARY.match(entry.name)
+        if m and int(m.group(1)) != os.getpid() and not _alive(int(m.group(1))):
+            try:
+                _remove(entry)
+            except OSError:
+                continue
+            _log.info("removed %s, left by a run that was killed", entry)
+            removed.append(entry)
+    return removed
 
 
 class FrameWriter:
@@ -61,7 +103,8 @@ class FrameWriter:
             self._check_size(w, h)
             self._shape = (h, w, 3)
         self.frames_written = 0
-        self._temp = self.path.parent / f".{self.path.name}.partial-{uuid.uuid4().hex[:8]}{self.suffix}"
+        remove_stale_partials(self.path.parent)
+        self._temp = self.path.parent / f".{self.path.name}.partial-{_tag()}{self.suffix}"
         self._open = False
         self._done = False
 
@@ -146,12 +189,37 @@ class FrameWriter:
 
     def _move_into_place(self) -> None:
         if self.is_folder and self.path.is_dir():
-            old = self.path.parent / f".{self.path.name}.old-{uuid.uuid4().hex[:8]}"
+            old = self.path.parent / f".{self.path.name}.old-{_tag()}"
             os.replace(self.path, old)
             os.replace(self._temp, self.path)
             shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(self._temp, self.path)
+
+
+def _tag() -> str:
+    return f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+
+def _die_with_parent():
+    """A ``preexec_fn`` that has the kernel kill the child when the thread that forked it dies
+    (Linux's PR_SET_PDEATHSIG), or None where that does not exist. Prepared in the parent: the
+    child only makes the one system call."""
+    if not sys.platform.startswith("linux") or threading.current_thread() is not threading.main_thread():
+        return None  # a worker thread may end before the encoder should
+    try:
+        import ctypes
+        import signal
+
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    kill = int(signal.SIGKILL)
+
+    def preexec():
+        prctl(1, kill, 0, 0, 0)  # PR_SET_PDEATHSIG
+
+    return preexec
 
 
 def _remove(path: Path) -> None:
@@ -195,7 +263,8 @@ class Mp4Writer(FrameWriter):
                "-an", "-c:v", "libx264", "-preset", self.preset, "-crf", str(self.crf), "-pix_fmt", "yuv420p",
                "-f", "mp4", str(self._temp)]
         self._log = tempfile.TemporaryFile()
-        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log)
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=self._log,
+                                      process_group=0, preexec_fn=_die_with_parent())
 
     def _write(self, frame):
         try:

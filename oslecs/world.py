@@ -16,6 +16,7 @@ from .attachments import AttachmentControl
 from .entities import Entities
 from .errors import ApiError
 from .layers import LayerControl, per_instance
+from .limits import MAX_LAYERS, MemoryBudget
 from .model import Model
 from .table import Table, run_frame
 
@@ -38,10 +39,13 @@ class World(LayerControl, AttachmentControl):
     (:meth:`attach`, :mod:`oslecs.attachments`).
     """
 
-    def __init__(self, layers: int = 2):
-        if int(layers) < 1:
-            raise ApiError(f"layers: expected at least 1, got {layers}")
+    def __init__(self, layers: int = 2, *, max_memory: int | None = None):
+        if isinstance(layers, bool) or not isinstance(layers, (int, np.integer)) or not 1 <= layers <= MAX_LAYERS:
+            raise ApiError(f"layers: expected 1 to {MAX_LAYERS}, got {layers!r}")
         self._layers = int(layers)
+        #: The memory limit every table allocation is checked against (``max_memory`` bytes; None:
+        #: each allocation must fit in the memory the machine has available).
+        self.memory = MemoryBudget(max_memory, in_use=lambda: sum(t.nbytes for t in self._table_list))
         self._tables: dict[int, Table] = {}
         self._table_list: list[Table] = []
         self._entities = Entities()  # each id's table slot (an index into _table_list) and row
@@ -63,7 +67,7 @@ class World(LayerControl, AttachmentControl):
             raise ApiError(f"expected an oslecs.Model, got {type(model).__name__}")
         t = self._tables.get(id(model))
         if t is None:
-            t = Table(model, self._layers)
+            t = Table(model, self._layers, self.memory)
             self._tables[id(model)] = t
             self._table_list.append(t)
         return t
@@ -351,7 +355,9 @@ class World(LayerControl, AttachmentControl):
 
     # -- reads -------------------------------------------------------------------------------
     def _column(self, model, name):
-        t = self.table(model)
+        t = self._tables.get(id(model)) if isinstance(model, Model) else None
+        if t is None:
+            raise ApiError(f"{getattr(model, 'name', model)!r}: not a model of this world (spawn it first)")
         out = t.columns[name][: t.count].view()
         out.setflags(write=False)
         return out
@@ -414,8 +420,12 @@ class World(LayerControl, AttachmentControl):
         p = np.asarray(placement, dtype=np.float64)
         if p.shape == (4, 4):
             p = np.broadcast_to(p, (count, 4, 4))
-        if p.shape != (count, 4, 4) or not np.all(np.isfinite(p)):
-            raise ApiError(f"placement: expected a finite (4, 4) or ({count}, 4, 4) array, got shape {p.shape}")
+        if p.shape != (count, 4, 4):
+            raise ApiError(f"placement: expected a (4, 4) or ({count}, 4, 4) array, got shape {p.shape}")
+        bad = ~np.isfinite(p).all(axis=(1, 2))
+        if bad.any():
+            raise ApiError(f"placement: {int(bad.sum())} of the {count} matrices hold nan or inf (the first: "
+                           f"index {int(np.argmax(bad))})")
         return p.astype(np.float32)
 
     def _one_model(self, ids, what):

@@ -102,9 +102,11 @@ def test_bad_enum_type_and_range_errors(tmp_path):
 
 
 def test_level_of_detail_errors(tmp_path):
-    report = problems(tmp_path, FOX + "\n[level_of_detail]\ndistances = [20, 10]\nupdate_every = [1, 0]\n").report()
+    report = problems(tmp_path, FOX + "\n[level_of_detail]\ndistances = [20, 10]\nupdate_every = [1, 2, 4]\n").report()
     assert "level_of_detail.distances: expected distances in ascending order, got [20, 10]" in report
-    assert "level_of_detail.update_every[1]: expected an integer >= 1, got 0" in report
+    report = problems(tmp_path, FOX + "\n[level_of_detail]\ndistances = [20, 10]\nupdate_every = [1, 0]\n").report()
+    assert "level_of_detail.update_every[1]: expected an integer >= 1, got 0" in report  # (checks across keys
+    # run once every key of the table is sound)
     report = problems(tmp_path, FOX + "\n[level_of_detail]\ndistances = [10]\nupdate_every = [1, 2, 4]\n").report()
     assert "level_of_detail.update_every: expected 2 rates (one more than distances" in report
     report = problems(tmp_path, FOX + "\n[level_of_detail]\ndistances = [10]\nshare_step = [0.1, 0.2, 0.3]\n").report()
