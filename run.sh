@@ -2,6 +2,7 @@
 # Set up oslecs (system libraries, .venv, Python packages) if needed, then run a job.
 #   bash run.sh demo    set up, then render the demo scene to demo.mp4 (extra arguments go to oslecs run)
 #   bash run.sh test    set up, then run the whole test suite (extra arguments go to pytest)
+#   bash run.sh fuzz    set up, then the long fuzz run (100,000 inputs per loader; see benchmarks/fuzz.py)
 #   bash run.sh setup   set up only
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -41,5 +42,6 @@ case "$job" in
   setup) ;;
   demo) exec .venv/bin/oslecs run scenes/demo.toml --out demo.mp4 "$@" ;;
   test) exec .venv/bin/python -m pytest "$@" ;;
-  *) echo "usage: bash run.sh [demo|test|setup] [pytest arguments]" >&2; exit 2 ;;
+  fuzz) exec .venv/bin/python -m benchmarks.fuzz "$@" ;;
+  *) echo "usage: bash run.sh [demo|test|fuzz|setup] [arguments]" >&2; exit 2 ;;
 esac

@@ -282,11 +282,6 @@ LOCOMOTION = Table({
        "parameter (oslecs.blend1d), so feet stay in step and the cycle length follows the weights. "
        "Replaces `clip` when given.", extra=_locomotion_extra)
 
-def _attachment_extra(out, path, problems):
-    if out.get("scale") is not None and out["scale"] <= 0:
-        problems.append(Problem(f"{path}.scale", f"expected a positive number, got {show(out['scale'])}"))
-
-
 ATTACHMENT = Table({
     "model": string(None, doc="the prop: name of a [models.NAME] table (a procedural prop, a mesh file, or any "
                               "model, animated or not)", required=True, example='"lantern"'),
@@ -295,7 +290,7 @@ ATTACHMENT = Table({
                      example="[0, -0.05, 0.02]"),
     "rotation": vector(3, [0.0, 0.0, 0.0], doc="turn of the prop in the joint's frame: about x, then y, then z",
                        unit="degrees", example="[0, 0, 90]"),
-    "scale": number(1.0, doc="extra uniform scale of the prop (on top of its model's scale)"),
+    "scale": number(1.0, doc="extra uniform scale of the prop (on top of its model's scale)", positive=True),
     "fraction": number(1.0, doc="share of the group that carries one (chosen with the seed)", low=0, high=1),
     "seed": number(None, integer=True, doc="seed of the choice of carriers and of the prop's draws (default: "
                                            "derived from the group seed)"),
@@ -306,8 +301,7 @@ ATTACHMENT = Table({
 }, doc="Props carried rigidly by the group's characters: one prop per chosen character, following its joint "
        "every frame after the character's effects (oslecs.World.attach). The prop keeps its model's `scale` "
        "and `up`, and the offset is in metres whatever the carrier's scale: with no offset or rotation the "
-       "prop's origin is at the joint and its up axis along the joint's y axis.", array=True,
-    extra=_attachment_extra)
+       "prop's origin is at the joint and its up axis along the joint's y axis.", array=True)
 
 def _crowd_extra(out, path, problems):
     place, count = out.get("placement"), out.get("count")
@@ -374,7 +368,7 @@ MODEL = Table({
                              f'prop ({", ".join(f"`procedural:{n}`" for n in PROCEDURAL_PROPS)}), or any other '
                              'mesh file trimesh reads (.obj .stl .ply .off ...) as a static prop',
                    required=True, example='"gltf/khronos/Fox.glb"'),
-    "scale": number(1.0, doc="uniform scale from file units to metres", low=0, example="0.01"),
+    "scale": number(1.0, doc="uniform scale from file units to metres", positive=True, example="0.01"),
     "up": string("+Y", doc="the file's up axis (turned to +Y)", choices=UP_AXES),
     "tint": color(None, doc="colour multiplier for every character of the model"),
     "texture": string(None, doc="image file replacing the model's base-colour textures"),

@@ -131,20 +131,25 @@ def _is_number(v):
 
 
 def number(default=MISSING, *, doc="", unit="", example="", low=None, high=None, required=False,
-           integer=False) -> Key:
+           integer=False, positive=False) -> Key:
+    """A number (``integer``: a whole one) in ``low..high``; ``positive``: above 0."""
     kind = "integer" if integer else "number"
 
     def check(v, path, problems):
         if not _is_number(v) or (integer and not isinstance(v, int)):
             problems.append(Problem(path, f"expected {'an integer' if integer else 'a number'}, got {show(v)}"))
             return default if default is not MISSING else None
+        if positive and v <= 0:
+            problems.append(Problem(path, f"expected a positive number, got {show(v)}"))
         if low is not None and v < low or high is not None and v > high:
             rng = f"between {low} and {high}" if low is not None and high is not None else (
                 f">= {low}" if low is not None else f"<= {high}")
             problems.append(Problem(path, f"expected {'an integer' if integer else 'a number'} {rng}, got {show(v)}"))
         return v
 
-    if low is not None and high is not None:
+    if positive:
+        rng = " (> 0)"
+    elif low is not None and high is not None:
         rng = f" ({low}..{high})"
     elif low is not None:
         rng = f" (>= {low})"

@@ -53,6 +53,8 @@ def keys(table: Table, path: list):
 
 
 def out_of_range(key: Key):
+    if "(> 0)" in key.type:
+        return 0
     m = re.search(r"\((-?[\d.]+)\.\.(-?[\d.]+)\)|\(>= (-?[\d.]+)\)|\(<= (-?[\d.]+)\)", key.type)
     if not m:
         return None
