@@ -29,7 +29,8 @@ RESULTS = ROOT / "benchmarks" / "results"
 
 def run_target(target: str, examples: int, seed: int) -> dict:
     sys.path.insert(0, str(ROOT))
-    from hypothesis import HealthCheck, Phase, given, seed as hseed, settings
+    from hypothesis import HealthCheck, Phase, given, settings
+    from hypothesis import seed as hseed
 
     from tests.fuzzing import SUFFIX, Finding, check, inputs
 

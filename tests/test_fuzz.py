@@ -5,7 +5,7 @@ parser, mutated inputs, only oslecs's own errors, in time, within memory. The lo
 import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 
-from tests.fuzzing import TARGETS, SUFFIX, check, inputs
+from tests.fuzzing import SUFFIX, TARGETS, check, inputs
 
 EXAMPLES = 150
 
