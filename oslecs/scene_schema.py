@@ -429,7 +429,13 @@ def output_problems(path: str, resolution, fps, frames, keys=("output.path", "ou
 def _output_extra(out, path, problems):
     if out.get("resolution") is None or out.get("fps") is None or out.get("duration") is None:
         return
-    frames = out["frames"] if out.get("frames") is not None else (0, round(out["duration"] * out["fps"]))
+    count = out["duration"] * out["fps"]
+    if out.get("frames") is None and not count < MAX_FRAMES + 1:  # (1e308 s is inf frames)
+        problems.append(Problem("output.duration", f"{show(out['duration'])} s at {out['fps']:g} fps is more than "
+                                                   f"{MAX_FRAMES:,} frames, the most a run renders (render a longer "
+                                                   "one in parts with --frames A:B)"))
+        return
+    frames = out["frames"] if out.get("frames") is not None else (0, round(count))
     if out.get("frames") is None and frames[1] < 1:
         problems.append(Problem("output.duration", f"expected at least one frame ({1 / out['fps']:.3g} s at "
                                                    f"{out['fps']:g} fps), got {show(out['duration'])} s"))

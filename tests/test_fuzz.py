@@ -21,3 +21,15 @@ def test_mutated_inputs_get_an_oslecs_error_or_load(tmp_path, target):
         check(target, data, path)
 
     run()
+
+
+# Inputs the fuzz runs found, each once an internal error (kept as found, minimised by hypothesis).
+FOUND = [
+    ("scene", b'"models" = {"p" = {"path" = true}}\n"crowd" = [{"model" = "p", "count" = 2, "clip" = "walk"}]\n'
+              b'"output" = {"path" = "out.mp4", "resolution" = [1000000000000, 48], "duration" = 1e+308}\n'),
+]
+
+
+@pytest.mark.parametrize("target, data", FOUND)
+def test_found_inputs_stay_fixed(tmp_path, target, data):
+    assert check(target, data, tmp_path / f"input{SUFFIX[target]}")["outcome"] != "ok"
