@@ -84,10 +84,12 @@ def seeds(target: str) -> tuple:
         _skinned_leg(b)
         b.animation([(1, "rotation", [0.0, 1.0], [[0, 0, 0, 1], [0, 0, 0.38, 0.92]], "LINEAR"),
                      (2, "translation", [0.0, 0.5, 1.0], [[0, 1, 0]] * 3, "STEP")], name="bend")
+        kind = "glb" if target == "glb" else "data"
         with tempfile.TemporaryDirectory() as d:
-            mine = b.write(Path(d), kind="glb" if target == "glb" else "data").read_bytes()
+            mine = b.write(Path(d), kind=kind).read_bytes()
+            other = _accessor_variety().write(Path(d), kind=kind).read_bytes()
         shared = ("gltf/khronos/RiggedSimple.glb",) if target == "glb" else ("gltf/khronos/SimpleSkin.gltf",)
-        return (mine,) + tuple(_shared_seeds(*shared))
+        return (mine, other) + tuple(_shared_seeds(*shared))
     if target == "md5mesh":
         from tests.test_formats_md5 import MESH
 
@@ -103,6 +105,33 @@ def seeds(target: str) -> tuple:
         scene = rich.read_text().split('SCENE = """')[1].split('"""')[0]
         return (document(BASE).encode(), scene.encode())
     raise KeyError(target)
+
+
+def _accessor_variety():
+    """A glTF whose accessors use what the skinned leg does not: an interleaved view (byteStride),
+    normalized integers, a sparse accessor, indices, a normalized-short rotation track."""
+    import numpy as np
+
+    from tests.test_formats_gltf import Builder
+
+    b = Builder()
+    pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], "<f4")
+    uv = np.array([[0, 0], [65535, 0], [0, 32768], [1, 1]], "<u2")
+    col = np.array([[255, 0, 0, 255], [0, 255, 0, 128], [0, 0, 255, 0], [9, 9, 9, 9]], "<u1")
+    rows = b"".join(p.tobytes() + u.tobytes() + c.tobytes() + b"\0" * 4 for p, u, c in zip(pos, uv, col))
+    v = b.view(rows, stride=24)
+    idx = b.view(np.array([1, 3], "<u2").tobytes())
+    vals = b.view(np.array([[0, 0, 1], [0, 0, 2]], "<f4").tobytes())
+    sparse = {"count": 2, "indices": {"bufferView": idx, "componentType": 5123}, "values": {"bufferView": vals}}
+    prim = {"attributes": {"POSITION": b.accessor(v, 5126, "VEC3", 4, sparse=sparse),
+                           "TEXCOORD_0": b.accessor(v, 5123, "VEC2", 4, offset=12, normalized=True),
+                           "COLOR_0": b.accessor(v, 5121, "VEC4", 4, offset=16, normalized=True)},
+            "indices": b.add([0, 1, 2, 2, 1, 3], "SCALAR", 5123)}
+    b.node(name="spin", mesh=b.mesh([prim], name="quad"))
+    b.animation([(0, "rotation", [0.0, 1.0], [[0, 0, 0, 1]] * 2, "LINEAR")], name="spin")
+    b.doc["animations"][0]["samplers"][0]["output"] = b.add([[0, 0, 0, 32767], [0, 0, 23170, 23170]], "VEC4",
+                                                            5122, normalized=True)
+    return b
 
 
 ROOT = Path(__file__).resolve().parents[1]
