@@ -218,7 +218,9 @@ def _memory_option(p) -> None:
                         "memory available on this machine)")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(bench_options: bool = True) -> argparse.ArgumentParser:
+    """The parser; ``bench_options=False`` leaves out ``bench``'s options (they import the
+    benchmark harness, which no other command needs)."""
     parser = argparse.ArgumentParser(prog="oslecs", description="Animate and render crowds of skinned characters.")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="print the library's diagnostics on stderr (-vv: more)")
@@ -253,7 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run the benchmark harness: median time per stage per frame after warm-up, "
                                    "for each crowd size; prints a table and writes JSON, Markdown tables and a plot.",
                        epilog=EXAMPLES["bench"], formatter_class=argparse.RawDescriptionHelpFormatter)
-    harness = _harness()
+    harness = _harness() if bench_options else None
     if harness is not None:
         harness.add_arguments(p)
     p.set_defaults(func=_bench, harness=harness is not None)
@@ -286,7 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(bench_options="bench" in argv)
     args, unknown = parser.parse_known_args(argv)
     if unknown and getattr(args, "harness", True):  # (bench without its harness says why instead)
         parser.error(f"unrecognized arguments: {' '.join(unknown)}")
