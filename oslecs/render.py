@@ -24,18 +24,8 @@ from numpy.typing import ArrayLike
 from .camera import DEFAULT_LIGHTS, AmbientLight, Camera, DirectionalLight, PointLight
 from .errors import ApiError
 from .model import Model
-from .render_gl import (
-    ContactBatch,
-    FixedCamera,
-    GLRenderer,
-    ModelBatch,
-    RenderFlags,
-    capacity,
-    decode_texture,
-    make_platform,
-    pyrender,
-    release_platform,
-)
+from .render_gl import (ContactBatch, FixedCamera, GLRenderer, ModelBatch, RenderFlags, capacity, decode_texture,
+                        make_platform, pyrender, release_platform)
 
 if TYPE_CHECKING:
     from .world import World
