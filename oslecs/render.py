@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 
 from .camera import DEFAULT_LIGHTS, AmbientLight, Camera, DirectionalLight, PointLight
 from .errors import ApiError
+from .limits import MAX_SIDE
 from .model import Model
 from .render_gl import (ContactBatch, FixedCamera, GLRenderer, ModelBatch, RenderFlags, capacity, decode_texture,
                         make_platform, pyrender, release_platform)
@@ -112,8 +113,8 @@ class Renderer:
     def __init__(self, width: int, height: int, *, background=(0.72, 0.80, 0.88), msaa: int = 0, ground: bool = True,
                  ground_color=(0.50, 0.49, 0.46), ground_size=None, shadows: str = "contact"):
         for name, v in (("width", width), ("height", height)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 16384:
-                raise ApiError(f"{name}: expected a whole number of pixels in 1..16384, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= MAX_SIDE:
+                raise ApiError(f"{name}: expected a whole number of pixels in 1..{MAX_SIDE}, got {v!r}")
         if isinstance(msaa, bool) or not isinstance(msaa, (int, np.integer)) or msaa not in (0, 2, 4, 8, 16):
             raise ApiError(f"msaa: expected 0 (off), 2, 4, 8 or 16 samples, got {msaa!r}")
         if shadows not in _SHADOWS:

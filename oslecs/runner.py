@@ -394,7 +394,6 @@ def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tup
     check_output(path, estimate=output_size_estimate(path, width, height, len(rng)))
     ground = data["ground"]
     detail = data["level_of_detail"]
-    reduce_rates, share_poses = max(detail["update_every"]) > 1, max(detail["share_step"]) > 0
     lights = _lights(data["lights"])
     with interrupts.deferred():  # a signal stops the run at the next frame (oslecs.interrupts)
         t_build = _time.perf_counter()
@@ -415,32 +414,7 @@ def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tup
 
                     bar = tqdm(total=len(rng), unit="frame", file=sys.stderr, dynamic_ncols=True, leave=True)
                 try:
-                    for f in range(rng.stop):
-                        interrupts.check()
-                        t0 = _time.perf_counter()
-                        now = f * dt
-                        run.fire_actions(now)
-                        if f:
-                            run.travel(dt)
-                        if reduce_rates or share_poses:
-                            eye = camera_at(run, now, width / height).position
-                            if reduce_rates:
-                                run.world.set_update_rate_by_distance(eye, detail["distances"], detail["update_every"])
-                            if share_poses:
-                                run.world.set_pose_sharing_by_distance(eye, detail["distances"], detail["share_step"])
-                        run.world.step(dt if f else 0.0)
-                        t1 = _time.perf_counter()
-                        if f < rng.start:
-                            continue
-                        frame = renderer.render(run.world, camera_at(run, now, width / height), lights)
-                        t2 = _time.perf_counter()
-                        writer.write(frame)
-                        t3 = _time.perf_counter()
-                        timings["animation"].append(t1 - t0)
-                        timings["rendering"].append(t2 - t1)
-                        timings["encoding"].append(t3 - t2)
-                        if bar is not None:
-                            bar.update(1)
+                    _play(run, renderer, writer, rng, dt, width / height, lights, detail, timings, bar)
                     interrupts.check()
                     writer.close()
                     interrupts.forget()  # a signal while the output was being finished: it is complete
@@ -451,6 +425,39 @@ def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tup
     summary.update(frames=len(rng), build_ms=build_ms, output=str(path),
                    characters=run.world.count(), total_s=float(sum(map(sum, timings.values()))) + build_ms / 1e3)
     return summary
+
+
+def _play(run: Run, renderer, writer, rng: range, dt: float, aspect: float, lights, detail: dict, timings: dict,
+          bar) -> None:
+    """Step the world through frames ``0 .. rng.stop - 1`` and render and write those in ``rng``,
+    checking for a signal before each (``timings``: seconds per frame of each phase)."""
+    reduce_rates, share_poses = max(detail["update_every"]) > 1, max(detail["share_step"]) > 0
+    for f in range(rng.stop):
+        interrupts.check()
+        t0 = _time.perf_counter()
+        now = f * dt
+        run.fire_actions(now)
+        if f:
+            run.travel(dt)
+        if reduce_rates or share_poses:
+            eye = camera_at(run, now, aspect).position
+            if reduce_rates:
+                run.world.set_update_rate_by_distance(eye, detail["distances"], detail["update_every"])
+            if share_poses:
+                run.world.set_pose_sharing_by_distance(eye, detail["distances"], detail["share_step"])
+        run.world.step(dt if f else 0.0)
+        t1 = _time.perf_counter()
+        if f < rng.start:
+            continue
+        frame = renderer.render(run.world, camera_at(run, now, aspect), lights)
+        t2 = _time.perf_counter()
+        writer.write(frame)
+        t3 = _time.perf_counter()
+        timings["animation"].append(t1 - t0)
+        timings["rendering"].append(t2 - t1)
+        timings["encoding"].append(t3 - t2)
+        if bar is not None:
+            bar.update(1)
 
 
 def _lights(specs):
