@@ -10,6 +10,8 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from .errors import FormatError, OslecsError, did_you_mean
 from .props import PROCEDURAL_PROPS
 from .random import Pick
@@ -205,6 +207,15 @@ def _check_references(scene: Scene, problems: list) -> None:
                                         f"no model named {att['model']!r} in [models]"
                                         f"{_did_you_mean(att['model'], data['models'])}"))
     _check_carry_cycles(data["crowd"], problems)
+    cam = data["camera"]
+    if cam["mode"] == "follow" and data["crowd"]:
+        if cam["group"] >= len(data["crowd"]):
+            problems.append(Problem("camera.group", f"the scene has {len(data['crowd'])} crowd group(s) (0 to "
+                                                    f"{len(data['crowd']) - 1}), got {cam['group']}"))
+        elif cam["member"] >= data["crowd"][cam["group"]]["count"]:
+            problems.append(Problem("camera.member", f"crowd group {cam['group']} has "
+                                                     f"{data['crowd'][cam['group']]['count']} characters, got "
+                                                     f"{cam['member']}"))
 
 
 def _resolve(scene: Scene, problems: list, assets, load_models: bool) -> None:
@@ -252,6 +263,20 @@ def _resolve(scene: Scene, problems: list, assets, load_models: bool) -> None:
     if not problems and load_models:
         for i, group in enumerate(data["crowd"]):
             _check_group(scene, i, group, problems)
+
+
+def _check_effect_value(kind: str, key: str, value, size: int, option: bool, where: str, problems: list) -> None:
+    """A parameter of ``size`` numbers takes a number or a distribution (size 1) or a list of
+    ``size`` numbers (a number is given to every component); an option takes exactly its shape."""
+    if isinstance(value, list):
+        if len(value) != size:
+            want = f"a list of {size} numbers" if size > 1 else "a number" + ("" if option else " or a distribution")
+            problems.append(Problem(where, f"effect {kind!r}: {key} expects {want}, got {len(value)} numbers"))
+    elif option and size > 1:
+        problems.append(Problem(where, f"effect {kind!r}: the option {key} expects a list of {size} numbers"))
+    elif option and not isinstance(value, float):
+        problems.append(Problem(where, f"effect {kind!r}: the option {key} is one number for the whole group, not "
+                                       "a distribution"))
 
 
 def _check_carry_cycles(crowd, problems):
@@ -431,11 +456,15 @@ def _check_group(scene, i, group, problems):
                                                      f"{', '.join(sorted(known_effects))}"))
             continue
         names = [p.name for p in kind.params] + [o.name for o in kind.options]
-        for key in effect["params"]:
+        sizes = {p.name: p.size for p in kind.params} | {o.name: int(np.size(o.default)) for o in kind.options}
+        for key, value in effect["params"].items():
             if key not in names:
                 problems.append(Problem(f"{where}.{key}", f"effect {kind.name!r} has no parameter {key!r}"
                                                           f"{_did_you_mean(key, names)}; its parameters: "
                                                           f"{', '.join(names)}"))
+                continue
+            _check_effect_value(kind.name, key, value, sizes[key], key not in {p.name for p in kind.params},
+                                f"{where}.{key}", problems)
         for j in effect["joints"] or []:
             check_joint(j, f"{where}.joints")
         if effect["subtree"] is not None:

@@ -175,6 +175,14 @@ def scene_file(tmp_path, **changes):
     ({"output__frames": [5, 5]}, "output.frames", "0 <= first < end"),
     ({"output__path": "out.avi"}, "output.path", "unknown output type '.avi'"),
     ({"crowd__0__layers": [{"clip": "walk"}] * 70}, "crowd[0].layers", "at most 64"),
+    ({"camera": {"mode": "follow", "group": 3}}, "camera.group", "the scene has 1 crowd group"),
+    ({"camera": {"mode": "follow", "member": 2}}, "camera.member", "crowd group 0 has 2 characters, got 2"),
+    ({"crowd__0__effects": [{"kind": "sway", "amplitude": [1, 2]}]}, "crowd[0].effects[0].amplitude",
+     "amplitude expects a number or a distribution, got 2 numbers"),
+    ({"crowd__0__effects": [{"kind": "look_at", "target": [1, 2]}]}, "crowd[0].effects[0].target",
+     "target expects a list of 3 numbers, got 2 numbers"),
+    ({"crowd__0__effects": [{"kind": "lean", "axis": {"uniform": [0, 1]}}]}, "crowd[0].effects[0].axis",
+     "the option axis expects a list of 3 numbers"),
 ])
 def test_checks_across_keys(tmp_path, changes, key, message):
     with pytest.raises(SceneError) as e:
