@@ -32,13 +32,14 @@ def run_target(target: str, examples: int, seed: int) -> dict:
     from hypothesis import HealthCheck, Phase, given, settings
     from hypothesis import seed as hseed
 
-    from tests.fuzzing import SUFFIX, Finding, check, inputs
+    from tests.fuzzing import SUFFIX, Finding, check, inputs, warm_up
 
     outcomes, findings, slow_input = Counter(), [], [b""]
     slowest, peak = 0.0, 0
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / f"input{SUFFIX[target]}"
+        warm_up(target, path)
 
         @hseed(seed)
         @settings(max_examples=examples, database=None, deadline=None, phases=[Phase.generate],

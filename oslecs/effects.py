@@ -356,6 +356,11 @@ def create_group(kind: EffectKind, model: Model, entities: np.ndarray, rows: np.
     options = {o.name: _option_value(o, params.get(o.name, o.default), kind.name) for o in kind.options}
     row = [draw_value(params.get(p.name, p.default), seed, f"{kind.name}.{p.name}", keys, int(p.size))
            for p in kind.params]
+    for p, v in zip(kind.params, row):
+        with np.errstate(over="ignore"):
+            v32 = np.asarray(v, np.float64).astype(np.float32)
+        if not np.all(np.isfinite(v32)):
+            raise ApiError(f"effect {kind.name!r}: {p.name} must be finite numbers a float32 holds (|x| < 3.4e38)")
     r = int(kind.random_per_joint)
     for k, j in enumerate(idx):
         for c in range(r):

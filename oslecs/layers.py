@@ -19,9 +19,11 @@ def per_instance(value, count: int, name: str, dtype) -> np.ndarray:
         arr = np.full(count, float(arr))
     if arr.shape != (count,):
         raise ApiError(f"{name}: expected a number or an array of {count} values, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ApiError(f"{name}: values must be finite numbers")
-    return arr.astype(dtype)
+    with np.errstate(over="ignore"):
+        out = arr.astype(dtype)
+    if not np.all(np.isfinite(out)):
+        raise ApiError(f"{name}: values must be finite numbers (within float32's range where stored as float32)")
+    return out
 
 
 def _non_negative(value, count, name):

@@ -21,6 +21,9 @@ MAX_SIDE = 16384
 MAX_FRAMES = 1_000_000
 #: Animation layers per character.
 MAX_LAYERS = 64
+#: Largest magnitude of a number in a scene file or a model file: the world computes in float32,
+#: and products of two such numbers stay finite there (1e30 < 3.4e38).
+MAX_MAGNITUDE = 1e15
 
 _GIB = 1 << 30
 

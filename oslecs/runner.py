@@ -134,10 +134,12 @@ def _attach_props(run: Run, gi: int, g: dict, ids: np.ndarray, seed: int, keys: 
         run.carried.append(Carried(gi, model, props, ids[chosen], att["joint"], offset))
 
 
-def build(scene: Scene, effect_kinds=None) -> Run:
-    """Spawn every group of ``scene`` into a fresh World (deterministic for a given scene and seed)."""
+def build(scene: Scene, effect_kinds=None, *, max_memory: int | None = None) -> Run:
+    """Spawn every group of ``scene`` into a fresh World (deterministic for a given scene and seed);
+    a scene that does not fit in ``max_memory`` (default: the memory available) is refused first."""
+    check_resources(scene, max_memory=max_memory)
     data = scene.data
-    world = World()
+    world = World(max_memory=max_memory)
     for kind in {**scene.effect_kinds, **(effect_kinds or {})}.values():
         world.register_effect(kind)
     scene_seed = data["scene"]["seed"]
@@ -160,6 +162,9 @@ def build(scene: Scene, effect_kinds=None) -> Run:
             clips = [g["clip"]] * n
         ids = world.spawn(model, n, clip=None, time=draw(g["time"], seed, "time", keys),
                           speed=draw(g["speed"], seed, "speed", keys), mode=g["mode"], placement=place)
+        if n == 0:  # an empty group (count = 0): nothing to set up
+            groups.append(Group(model, ids, g, seed))
+            continue
         for name in sorted({c for c in clips if c is not None}):
             sel = np.array([c == name for c in clips])
             world.set_layer(ids[sel], 0, clip=name)
@@ -397,7 +402,7 @@ def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tup
     lights = _lights(data["lights"])
     with interrupts.deferred():  # a signal stops the run at the next frame (oslecs.interrupts)
         t_build = _time.perf_counter()
-        run = build(scene, effect_kinds)
+        run = build(scene, effect_kinds, max_memory=max_memory)
         build_ms = (_time.perf_counter() - t_build) * 1e3
         _log.info("%s: %d characters of %d models built in %.0f ms; frames %d to %d at %dx%d to %s", scene.path,
                   run.world.count(), len(run.world.models), build_ms, rng.start, rng.stop - 1, width, height, path)

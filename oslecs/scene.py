@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FormatError, OslecsError, did_you_mean
+from .limits import MAX_MAGNITUDE
 from .props import PROCEDURAL_PROPS
 from .random import Pick
 from .scene_schema import SCENE
@@ -173,9 +174,13 @@ def read_scene(path: str | os.PathLike, *, assets: str | os.PathLike | None = No
 
 
 def _non_finite(value, path="") -> list:
-    """A problem for every nan or inf in the parsed document (TOML has them; no key takes one)."""
+    """A problem for every nan or inf in the parsed document (TOML has them; no key takes one), and
+    for every float beyond :data:`~oslecs.limits.MAX_MAGNITUDE`."""
     if isinstance(value, float) and not math.isfinite(value):
         return [Problem(path, f"expected a finite number, got {value}")]
+    if isinstance(value, float) and abs(value) > MAX_MAGNITUDE:
+        return [Problem(path, f"expected a number of magnitude at most {MAX_MAGNITUDE:g} (the world computes in "
+                              f"float32), got {value:g}")]
     if isinstance(value, dict):
         return [p for k, v in value.items() for p in _non_finite(v, f"{path}.{k}" if path else k)]
     if isinstance(value, list):

@@ -422,11 +422,13 @@ class World(LayerControl, AttachmentControl):
             p = np.broadcast_to(p, (count, 4, 4))
         if p.shape != (count, 4, 4):
             raise ApiError(f"placement: expected a (4, 4) or ({count}, 4, 4) array, got shape {p.shape}")
+        with np.errstate(over="ignore"):
+            p = p.astype(np.float32)  # (beyond float32's range is inf: refused below)
         bad = ~np.isfinite(p).all(axis=(1, 2))
         if bad.any():
-            raise ApiError(f"placement: {int(bad.sum())} of the {count} matrices hold nan or inf (the first: "
-                           f"index {int(np.argmax(bad))})")
-        return p.astype(np.float32)
+            raise ApiError(f"placement: {int(bad.sum())} of the {count} matrices hold nan or inf or numbers beyond "
+                           f"float32 (the first: index {int(np.argmax(bad))})")
+        return p
 
     def _one_model(self, ids, what):
         """``(ids, table, rows)`` for characters of one model; ``table`` is None for no ids."""

@@ -5,7 +5,8 @@ A target reads one input the way a user's file is read (a file on disk, by oslec
 read_scene). The input passes when reading it returns, or raises an oslecs error (a FormatError,
 SceneError or ApiError: one clear line), within :data:`TIME_LIMIT` seconds and with less than
 :data:`MEMORY_LIMIT` bytes allocated at its peak (tracemalloc, which numpy reports to). Anything
-else (another exception, a slow or greedy input) is a finding.
+else (another exception, a numpy RuntimeWarning such as an overflow, a slow or greedy input) is
+a finding.
 
 Seeds are small valid files made here (a BVH of the procedural humanoid, a glTF skinned leg as
 .gltf and .glb, the MD5 mesh and anim of the loader tests, a scene), plus the small files of
@@ -34,10 +35,10 @@ TIME_LIMIT = 5.0
 MEMORY_LIMIT = 1 << 30
 
 INTERESTING_NUMBERS = ["-1", "0", "1", "-0", "nan", "inf", "-inf", "1e309", "2147483647", "2147483648", "4294967295",
-                       "4294967296", "99999999999", "1e12", "-99999999", "0.5", "3.4e38", "1e-320"]
+                       "4294967296", "99999999999", "1e12", "-99999999", "0.5", "3.4e38", "1e-320", "1e300", "-3.5e38"]
 INTERESTING_BYTES = [s.encode() for s in INTERESTING_NUMBERS] + [b"{", b"}", b"(", b")", b"[", b"]", b'"', b"\x00",
                                                                    b"\n", b"\r\n", b" ", b"\xff\xfe", b"#", b"="]
-INTERESTING_VALUES = [-1, 0, 1, 3, 2 ** 31, 2 ** 32 + 5, 10 ** 12, 1e308, -1e308, 0.5, "x", "", None, [], {}, True,
+INTERESTING_VALUES = [-1, 0, 1, 3, 2 ** 31, 2 ** 32 + 5, 10 ** 12, 1e308, -1e308, 1e20, 0.5, "x", "", None, [], {}, True,
                       [0, 0, 0], [1e12] * 4]
 
 
@@ -98,7 +99,7 @@ def seeds(target: str) -> tuple:
         from tests.test_formats_md5 import ANIM
 
         return (ANIM.encode(),)
-    if target == "scene":
+    if target in ("scene", "scene_run"):
         from tests.test_validation import BASE, document
 
         rich = ROOT / "tests" / "test_determinism.py"
@@ -135,9 +136,11 @@ def _accessor_variety():
 
 
 ROOT = Path(__file__).resolve().parents[1]
-TARGETS = ("bvh", "gltf", "glb", "md5mesh", "md5anim", "scene")
+#: ``scene_run``: a scene that validates must also build into a world and step a frame (the
+#: run's own checks of memory and output aside, nothing may fail after validation said ok).
+TARGETS = ("bvh", "gltf", "glb", "md5mesh", "md5anim", "scene", "scene_run")
 SUFFIX = {"bvh": ".bvh", "gltf": ".gltf", "glb": ".glb", "md5mesh": ".md5mesh", "md5anim": ".md5anim",
-          "scene": ".toml"}
+          "scene": ".toml", "scene_run": ".toml"}
 
 
 # -- mutations ------------------------------------------------------------------------------------
@@ -259,7 +262,7 @@ def structured_mutants(draw, target: str) -> bytes:
         return _glb(draw(tree_mutants(doc)), rest)
     if target == "gltf":
         return json.dumps(draw(tree_mutants(json.loads(data)))).encode()
-    if target == "scene":
+    if target in ("scene", "scene_run"):
         import tomllib
 
         from tests.test_validation import document
@@ -291,15 +294,37 @@ def _read_scene_cached_models():
     return scene.read_scene
 
 
+class BuildFailed(Exception):
+    """A scene that validated did not build and step (not an oslecs error: a finding)."""
+
+
 def read(target: str, path: Path):
     if target == "scene":
         return _read_scene_cached_models()(path)
+    if target == "scene_run":
+        from oslecs.errors import OslecsError
+        from oslecs.runner import build, check_resources
+
+        scene = _read_scene_cached_models()(path)
+        check_resources(scene)  # (what `oslecs validate` checks besides the file)
+        try:
+            build(scene).world.step(1 / 30)
+        except OslecsError as e:
+            raise BuildFailed(f"validated, then failed to build: {e}") from e
+        return scene
     import oslecs
 
     return oslecs.load(path)
 
 
-def check(target: str, data: bytes, path: Path) -> dict:
+def warm_up(target: str, path: Path) -> None:
+    """Read ``target``'s seeds once: the first reads pay one-time costs (imports, loading compiled
+    kernels) that are no input's."""
+    for data in seeds(target):
+        check(target, data, path, time_limit=float("inf"))
+
+
+def check(target: str, data: bytes, path: Path, time_limit: float = TIME_LIMIT) -> dict:
     """Read ``data`` as a ``target`` file at ``path``; raise :class:`Finding` unless it passes.
     Returns what happened: ``{"outcome": "ok" | error type, "seconds", "peak_bytes"}``."""
     from oslecs.errors import OslecsError
@@ -313,7 +338,8 @@ def check(target: str, data: bytes, path: Path) -> dict:
     start = time.perf_counter()
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+            warnings.simplefilter("ignore")  # a loader's FormatWarning is its business...
+            warnings.simplefilter("error", RuntimeWarning)  # ...numpy's overflow or invalid value is a finding
             read(target, path)
     except OslecsError as e:
         outcome = type(e).__name__
@@ -326,7 +352,7 @@ def check(target: str, data: bytes, path: Path) -> dict:
         peak = tracemalloc.get_traced_memory()[1]
         if not tracing:
             tracemalloc.stop()
-    if seconds > TIME_LIMIT:
+    if seconds > time_limit:
         raise Finding(f"{target}: took {seconds:.1f} s")
     if peak > MEMORY_LIMIT:
         raise Finding(f"{target}: allocated {peak / 2 ** 30:.2f} GiB at its peak")

@@ -429,11 +429,12 @@ def test_bad_offset_and_tokens(tmp_path):
     ("-1", "0.1", 17, "non-negative whole number of frames.*'-1'"),
     ("2.5", "0.1", 17, "whole number.*'2.5'"),
     ("many", "0.1", 17, "whole number.*'many'"),
-    ("2", "0", 18, "positive number of seconds.*'0'"),
-    ("2", "-0.1", 18, "positive number of seconds.*'-0.1'"),
-    ("2", "fast", 18, "positive number of seconds.*'fast'"),
-    ("2", "nan", 18, "positive number of seconds.*'nan'"),
-    ("1", "-1", 18, "non-negative number of seconds.*'-1'"),
+    ("2", "0", 18, "seconds from 0.000001 to 3600.*'0'"),
+    ("2", "-0.1", 18, "seconds from 0.000001 to 3600.*'-0.1'"),
+    ("2", "fast", 18, "seconds from 0.000001 to 3600.*'fast'"),
+    ("2", "nan", 18, "seconds from 0.000001 to 3600.*'nan'"),
+    ("2", "1e-320", 18, "seconds from 0.000001 to 3600.*'1e-320'"),
+    ("1", "-1", 18, "seconds from 0 to 3600.*'-1'"),
 ])
 def test_bad_frame_header(tmp_path, frames, frame_time, line, match):
     path = write(tmp_path, TWO_JOINTS + f"MOTION\nFrames: {frames}\nFrame Time: {frame_time}\n{FRAME9}\n{FRAME9}\n")

@@ -434,7 +434,7 @@ MALFORMED = [
     ("frame-eof", "anim", "2 4 6 0.3 -0.2\n}\n", "2 4 6 0.3", None, ["end of file", "frame 2"]),
     ("flags", "anim", '"child" 0 24 3', '"child" 0 64 3', '"child"', ["64", "0..63"]),
     ("start-index", "anim", '"child" 0 24 3', '"child" 0 24 4', '"child"', ["startIndex 4", "5"]),
-    ("frame-rate", "anim", "frameRate 24", "frameRate 0", "frameRate", ["frameRate is 0", "positive"]),
+    ("frame-rate", "anim", "frameRate 24", "frameRate 0", "frameRate", ["frameRate is 0", "from 0.001 to 1000000"]),
     ("no-frame-rate", "anim", "frameRate 24\n", "", None, ["'frameRate'"]),
     ("bounds-count", "anim", "\t( -1 -1 -1 ) ( 1 1 1 )\n}", "}", "numFrames", ["2 entries", "bounds"]),
     ("baseframe-count", "anim", "\t( 0 0 10 ) ( 0 0 0.5 )\n", "", "baseframe", ["1 joints", "expected 2"]),

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import FormatError
+from ..limits import MAX_MAGNITUDE
 
 if TYPE_CHECKING:
     from ..model import Model
@@ -18,6 +19,12 @@ _log = logging.getLogger(__name__)
 
 #: Extension (lower case, with the dot) -> "module:function" of its loader. A loader takes the
 #: path and keyword options and returns an :class:`oslecs.Model`.
+def storable(value: float) -> bool:
+    """``value`` is finite and at most :data:`~oslecs.limits.MAX_MAGNITUDE` in magnitude (a file's
+    1e300 is refused where it is, not found later as an infinity or a nan in float32 geometry)."""
+    return -MAX_MAGNITUDE <= value <= MAX_MAGNITUDE
+
+
 LOADERS = {
     ".bvh": "oslecs.formats.bvh:load",
     ".glb": "oslecs.formats.gltf:load",

@@ -21,10 +21,11 @@ from itertools import chain
 import numpy as np
 
 from ..errors import ApiError, FormatError, FormatWarning
+from ..limits import MAX_MAGNITUDE
 from ..model import ROTATION, TRANSLATION, Clip, Model, Skeleton
 from ..procedural import bone_mesh
 from ..transforms import quat_from_euler
-from . import read_text
+from . import read_text, storable
 
 _TOKEN = re.compile(r"[{}]|[^\s{}]+")
 _CHANNELS = {
@@ -161,8 +162,8 @@ class _Hierarchy:
             value = None
         if value is None or "_" in tok:
             raise self.error(f"expected a number for {label}, got {_show(tok)}", line)
-        if not math.isfinite(value):
-            raise self.error(f"expected a finite number for {label}, got {tok!r}", line)
+        if not storable(value):
+            raise self.error(f"expected a finite number for {label} (|x| <= 1e15), got {tok!r}", line)
         return value
 
     def channels(self, what, kw_line):
@@ -228,11 +229,11 @@ def _parse_frames(path, frame_lines, columns, lineno_of):
                     raise FormatError(path, f"expected a number for channel value {c + 1} of the "
                                             f"frame, got {s!r}", line=lineno_of(k))
     values = values.reshape(len(frame_lines), columns)
-    bad = ~np.isfinite(values)
+    bad = ~(np.abs(values) <= MAX_MAGNITUDE)  # nan, inf, and numbers beyond MAX_MAGNITUDE
     if bad.any():
         k, c = (int(x) for x in np.argwhere(bad)[0])
         raise FormatError(path, f"channel value {c + 1} of the frame is {split[k][c]!r}; expected a "
-                                "finite number", line=lineno_of(k))
+                                "finite number (|x| <= 1e15)", line=lineno_of(k))
     return values
 
 
@@ -282,9 +283,9 @@ def load(path: str | os.PathLike, **options) -> Model:
         frame_time = float(ft_text)
     except ValueError:
         frame_time = None
-    if frame_time is None or "_" in ft_text or not math.isfinite(frame_time) or frame_time < 0 \
-            or (frame_time == 0 and n > 1):
-        need = "a positive number of seconds" if n > 1 else "a non-negative number of seconds"
+    if frame_time is None or "_" in ft_text or not math.isfinite(frame_time) or not 0 <= frame_time <= 3600 \
+            or (frame_time < 1e-6 and n > 1):
+        need = "seconds from 0.000001 to 3600" if n > 1 else "seconds from 0 to 3600"
         raise FormatError(path, f"expected {need} after 'Frame Time:', got {ft_text!r}", line=i + 1)
 
     # Frame lines: the non-blank lines that follow; parse only those that exist, then compare.

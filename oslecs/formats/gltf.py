@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ApiError, FormatError, FormatWarning
+from ..limits import MAX_MAGNITUDE
 from ..model import ROTATION, SCALE, TRANSLATION, Clip, Material, Model, Primitive, Skeleton, SkinnedMesh, Texture
 from ..procedural import vertex_normals
 from ..transforms import compose_trs, decompose_trs, world_matrices
@@ -183,8 +184,8 @@ def _vector(path, value, n, default, where):
         v = np.array(value, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError):
         v = None
-    if v is None or v.shape != (n,) or not np.all(np.isfinite(v)):
-        raise FormatError(path, f"expected {n} finite numbers, got {value!r}", where=where)
+    if v is None or v.shape != (n,) or not np.all(np.abs(v) <= MAX_MAGNITUDE):
+        raise FormatError(path, f"expected {n} finite numbers (|x| <= 1e15), got {value!r}", where=where)
     return v
 
 

@@ -278,7 +278,8 @@ class Accessors:
             raise FormatError(self.path, f"{where} must have component type "
                                          f"{' or '.join(COMPONENT_NAMES[c] for c in components)}, accessor has "
                                          f"{COMPONENT_NAMES[ctype]}", where=w)
-        out = arr.astype(np.float64)
+        with np.errstate(invalid="ignore"):  # a signalling nan in the file: callers refuse non-finite data
+            out = arr.astype(np.float64)
         norm = bool(acc.normalized) if normalize is None else normalize
         if norm and ctype != 5126:
             if ctype == 5125:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 import re
 from dataclasses import dataclass
@@ -14,7 +13,7 @@ from ..errors import ApiError, FormatError
 from ..model import ROTATION, TRANSLATION, Clip, Material, Model, Primitive, Skeleton, SkinnedMesh, Texture
 from ..procedural import bone_mesh, vertex_normals
 from ..transforms import compose_trs, quat_multiply, quat_normalize, quat_to_matrix
-from . import read_text
+from . import read_text, storable
 
 TEXTURE_EXTENSIONS = (".png", ".tga", ".jpg")
 _MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".tga": "image/x-tga"}
@@ -131,8 +130,8 @@ class _Reader:
             value = float(tok)
         except ValueError:
             raise self.fail(f"found {_show(tok)}; expected a number ({what})") from None
-        if not math.isfinite(value):
-            raise self.fail(f"found {_show(tok)} ({what}); expected a finite number")
+        if not storable(value):
+            raise self.fail(f"found {_show(tok)} ({what}); expected a finite number (|x| <= 1e15)")
         return value
 
     def string(self, what: str) -> str:
@@ -164,7 +163,7 @@ class _Reader:
         self.expect("{", f" after {what!r}")
         try:
             values = [float(t) for t in self.toks[self.i:self.i + count]]
-            if len(values) == count and all(map(math.isfinite, values)) and self.peek_at(count) == "}":
+            if len(values) == count and all(map(storable, values)) and self.peek_at(count) == "}":
                 self.i += count + 1
                 return values
         except ValueError:
@@ -403,8 +402,8 @@ def _hierarchy_entry(r, _):
 
 def _frame_rate(r, _):
     rate = r.number("frameRate")
-    if rate <= 0:
-        raise r.fail(f"frameRate is {rate:g}; expected a positive number of frames per second")
+    if not 1e-3 <= rate <= 1e6:
+        raise r.fail(f"frameRate is {rate:g}; expected frames per second from 0.001 to 1000000")
     return rate
 
 
