@@ -29,7 +29,10 @@ from .model import CUBICSPLINE, ROTATION, SCALE, STEP, TRANSLATION, Clip, Model
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    from .video import partial_path, remove_stale_partials
+
+    remove_stale_partials(path.parent)
+    tmp = partial_path(path)
     try:
         with open(tmp, "wb") as f:
             f.write(data)

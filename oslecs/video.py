@@ -28,7 +28,8 @@ import numpy as np
 
 from .errors import ApiError
 
-__all__ = ["FrameWriter", "Mp4Writer", "PngSequenceWriter", "GifWriter", "open_writer", "remove_stale_partials"]
+__all__ = ["FrameWriter", "Mp4Writer", "PngSequenceWriter", "GifWriter", "open_writer", "partial_path",
+           "remove_stale_partials"]
 
 _log = logging.getLogger(__name__)
 # .NAME.partial-PID-XXXXXXXX[.ext] (a writer's temporary), .NAME.old-PID-XXXXXXXX (a replaced PNG folder)
@@ -104,7 +105,7 @@ class FrameWriter:
             self._shape = (h, w, 3)
         self.frames_written = 0
         remove_stale_partials(self.path.parent)
-        self._temp = self.path.parent / f".{self.path.name}.partial-{_tag()}{self.suffix}"
+        self._temp = partial_path(self.path, self.suffix)
         self._open = False
         self._done = False
 
@@ -199,6 +200,13 @@ class FrameWriter:
 
 def _tag() -> str:
     return f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+
+def partial_path(path: str | os.PathLike, suffix: str = "") -> Path:
+    """The temporary an output at ``path`` is written to before it is moved into place
+    (``.NAME.partial-PID-XXXXXXXX``; :func:`remove_stale_partials` knows it)."""
+    path = Path(path)
+    return path.parent / f".{path.name}.partial-{_tag()}{suffix}"
 
 
 def _die_with_parent():
