@@ -350,6 +350,8 @@ def check_output(path: str | os.PathLike, *, estimate: int = 0) -> None:
                        else f"{path}: {folder} is not a folder")
     if path.is_dir() and path.suffix:
         raise ApiError(f"{path}: is a folder; a {path.suffix} output is one file")
+    if path.exists() and not path.is_dir() and not path.suffix:
+        raise ApiError(f"{path}: is a file; an output without an extension is a folder of PNG frames")
     probe = folder / f".{path.name}.probe-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     try:
         probe.mkdir()

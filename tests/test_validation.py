@@ -256,3 +256,25 @@ def test_unwritable_output_is_refused_before_any_work(tmp_path):
     assert rc == 2 and "does not exist" in err, err
     rc, out, err = run_cli("retarget", "humanoid", "humanoid", "--out", "/proc/x.bvh")
     assert rc == 2 and "cannot write in /proc" in err and "retargeted" not in out, (out, err)
+
+
+def test_output_checks_before_work(tmp_path, monkeypatch):
+    import shutil
+    from collections import namedtuple
+
+    from oslecs import ApiError
+    from oslecs.errors import ResourceError
+    from oslecs.runner import check_output, output_size_estimate
+
+    (tmp_path / "frames").write_text("a file where the PNG folder would go")
+    with pytest.raises(ApiError, match="is a file; an output without an extension is a folder"):
+        check_output(tmp_path / "frames")
+    (tmp_path / "x.mp4").mkdir()
+    with pytest.raises(ApiError, match="is a folder; a .mp4 output is one file"):
+        check_output(tmp_path / "x.mp4")
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 1000, 1000))
+    need = output_size_estimate("y", 640, 360, 300)
+    with pytest.raises(ResourceError, match="needs about .* has 1000 bytes free"):
+        check_output(tmp_path / "y", estimate=need)
+    assert list(tmp_path.iterdir()) and not [p for p in tmp_path.iterdir() if ".probe-" in p.name]
