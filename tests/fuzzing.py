@@ -52,12 +52,16 @@ def _shared_seeds(*relpaths) -> list:
         path = Path(SHARED) / "assets" / rel
         if path.is_file():
             data = path.read_bytes()
-            if rel.endswith(".bvh"):  # the header and a few frames: a real convention, a small input
-                head, _, motion = data.partition(b"MOTION")
-                data = head + b"MOTION" + b"\n".join(motion.split(b"\n")[:8]).replace(
-                    re.search(rb"Frames:\s*\d+", motion).group(), b"Frames: 5") + b"\n"
-            out.append(data)
+            out.append(_short_bvh(data, 5) if rel.endswith(".bvh") else data)  # (a real convention, small)
     return out
+
+
+def _short_bvh(data: bytes, frames: int) -> bytes:
+    """The hierarchy of a BVH file and its first ``frames`` frames."""
+    head, _, motion = data.partition(b"MOTION")
+    lines = motion.split(b"\n")[:frames + 3]  # "", "Frames: n", "Frame Time: t", the frames
+    return head + b"MOTION" + b"\n".join(lines).replace(re.search(rb"Frames:\s*\d+", motion).group(),
+                                                        b"Frames: %d" % frames) + b"\n"
 
 
 @lru_cache(maxsize=None)
@@ -73,10 +77,7 @@ def seeds(target: str) -> tuple:
         with tempfile.TemporaryDirectory() as d:
             path = save_bvh(model, model.clips["walk"], Path(d) / "walk.bvh", fps=10)
             mine = path.read_bytes()
-        head, _, motion = mine.partition(b"MOTION")
-        short = head + b"MOTION" + b"\n".join(motion.split(b"\n")[:7]).replace(
-            re.search(rb"Frames:\s*\d+", motion).group(), b"Frames: 4") + b"\n"
-        return (short,) + tuple(_shared_seeds("bvh/cmu_motionbuilder/walk.bvh", "bvh/bandai_namco/"
+        return (_short_bvh(mine, 4),) + tuple(_shared_seeds("bvh/cmu_motionbuilder/walk.bvh", "bvh/bandai_namco/"
                                               "dataset-1_walk_normal_001.bvh", "bvh/misc/Boxing_Toes.bvh"))
     if target in ("gltf", "glb"):
         from tests.test_formats_gltf import Builder, _skinned_leg
@@ -100,11 +101,10 @@ def seeds(target: str) -> tuple:
 
         return (ANIM.encode(),)
     if target in ("scene", "scene_run"):
+        from tests.test_determinism import SCENE
         from tests.test_validation import BASE, document
 
-        rich = ROOT / "tests" / "test_determinism.py"
-        scene = rich.read_text().split('SCENE = """')[1].split('"""')[0]
-        return (document(BASE).encode(), scene.encode())
+        return (document(BASE).encode(), SCENE.encode())
     raise KeyError(target)
 
 
@@ -135,7 +135,6 @@ def _accessor_variety():
     return b
 
 
-ROOT = Path(__file__).resolve().parents[1]
 #: ``scene_run``: a scene that validates must also build into a world and step a frame (the
 #: run's own checks of memory and output aside, nothing may fail after validation said ok).
 TARGETS = ("bvh", "gltf", "glb", "md5mesh", "md5anim", "scene", "scene_run")
