@@ -26,6 +26,7 @@ def test_mutated_inputs_get_an_oslecs_error_or_load(tmp_path, target):
 
 # Inputs the fuzz runs found, each once an internal error (kept as found, minimised by hypothesis).
 FOUND = [
+    ("bvh", None),  # "CHANNELS \u00b33": str.isdigit() takes a superscript three, int() does not (see _found_bvh)
     ("md5anim", None),  # frameRate 1e-320: the times overflowed (see _found_md5anim)
     ("md5anim", b"3.4e38"),  # a baseframe position of 3.4e38: the bone mesh's lengths became inf
     ("glb", None),  # a signalling nan among the weights: numpy warned while casting (see _found_glb)
@@ -40,6 +41,12 @@ def _found_md5anim(change):
     if change is None:
         return ANIM.replace("frameRate 24", "frameRate 1e-320").encode()
     return ANIM.replace("( 0 0 0 ) ( 0 0 0 )", f"( 0 0 {change.decode()} ) ( 0 0 0 )", 1).encode()
+
+
+def _found_bvh():
+    from tests.fuzzing import seeds
+
+    return seeds("bvh")[0].replace(b"CHANNELS 3", "CHANNELS \u00b33".encode(), 1)
 
 
 def _found_glb(tmp_path):
@@ -61,4 +68,6 @@ def test_found_inputs_stay_fixed(tmp_path, target, data):
         data = _found_md5anim(data)
     if target == "glb":
         data = _found_glb(tmp_path)
+    if target == "bvh":
+        data = _found_bvh()
     assert check(target, data, tmp_path / f"input{SUFFIX[target]}")["outcome"] != "ok"

@@ -168,7 +168,7 @@ class _Hierarchy:
 
     def channels(self, what, kw_line):
         tok, line = self.next()
-        if tok is None or not tok.isdigit():
+        if tok is None or not tok.isdecimal():
             raise self.error(f"expected the channel count after CHANNELS, got {_show(tok)}", line)
         n = int(tok)
         out = []
