@@ -82,24 +82,37 @@ def positions(spec: Placement, count: int, seed: int, keys: np.ndarray) -> np.nd
 
 
 def _scatter(spec, count, seed, keys):
-    """Uniform in a rectangle or disc, rejecting points nearer than ``min_spacing`` (bounded tries)."""
+    """Uniform in a rectangle or disc, rejecting points nearer than ``min_spacing``: each character
+    takes the first of its 64 seeded candidates far enough from those placed before it (the last
+    candidate when none is: dense crowds still place everyone). The candidates are drawn for all
+    characters at once; the check runs over the 64 of one character at a time."""
+    tries = 64
+    u = np.stack([uniform01(seed, f"placement.{a}.u", keys) for a in range(tries)])  # (tries, count)
+    v = np.stack([uniform01(seed, f"placement.{a}.v", keys) for a in range(tries)])
+    cand = np.zeros((tries, count, 3))
+    if spec.kind == "random":
+        w, d = spec.size
+        cand[:, :, 0] = (u - 0.5) * w
+        cand[:, :, 2] = (v - 0.5) * d
+    else:
+        r = [spec.radius * math.sqrt(x) for x in u.ravel()]
+        a = [2 * math.pi * x for x in v.ravel()]
+        cand[:, :, 0] = np.reshape([ri * math.cos(ai) for ri, ai in zip(r, a)], u.shape)
+        cand[:, :, 2] = np.reshape([ri * math.sin(ai) for ri, ai in zip(r, a)], u.shape)
     min_d = spec.min_spacing
+    if min_d <= 0 or count == 0:
+        return cand[0]
     out = np.zeros((count, 3))
-    placed = 0
-    for k in range(count):
-        for attempt in range(64):
-            u = uniform01(seed, f"placement.{attempt}.u", keys[k:k + 1])[0]
-            v = uniform01(seed, f"placement.{attempt}.v", keys[k:k + 1])[0]
-            if spec.kind == "random":
-                w, d = spec.size
-                p = np.array([(u - 0.5) * w, 0.0, (v - 0.5) * d])
-            else:
-                r = spec.radius * math.sqrt(u)
-                p = np.array([r * math.cos(2 * math.pi * v), 0.0, r * math.sin(2 * math.pi * v)])
-            if min_d <= 0 or placed == 0 or np.min(np.linalg.norm(out[:placed] - p, axis=1)) >= min_d:
-                break
-        out[placed] = p  # after 64 tries the last candidate is kept: dense crowds still place everyone
-        placed += 1
+    out[0] = cand[0, 0]
+    x, z = out[:, 0], out[:, 2]  # (y is 0: the distance on the ground is the distance)
+    for k in range(1, count):
+        if np.sqrt(np.min((x[:k] - cand[0, k, 0]) ** 2 + (z[:k] - cand[0, k, 2]) ** 2)) >= min_d:
+            out[k] = cand[0, k]  # the usual case: the first candidate fits
+            continue
+        dx = x[None, :k] - cand[1:, k, 0, None]
+        dz = z[None, :k] - cand[1:, k, 2, None]
+        ok = np.flatnonzero(np.sqrt(np.min(dx * dx + dz * dz, axis=1)) >= min_d)
+        out[k] = cand[ok[0] + 1 if len(ok) else tries - 1, k]
     return out
 
 

@@ -26,6 +26,7 @@ def test_mutated_inputs_get_an_oslecs_error_or_load(tmp_path, target):
 
 # Inputs the fuzz runs found, each once an internal error (kept as found, minimised by hypothesis).
 FOUND = [
+    ("scene_run", None),  # 244 characters in 8 x 6 m at 0.8 m spacing took 5 s to place (see _found_scene_run)
     ("bvh", None),  # "CHANNELS \u00b33": str.isdigit() takes a superscript three, int() does not (see _found_bvh)
     ("md5anim", None),  # frameRate 1e-320: the times overflowed (see _found_md5anim)
     ("md5anim", b"3.4e38"),  # a baseframe position of 3.4e38: the bone mesh's lengths became inf
@@ -41,6 +42,12 @@ def _found_md5anim(change):
     if change is None:
         return ANIM.replace("frameRate 24", "frameRate 1e-320").encode()
     return ANIM.replace("( 0 0 0 ) ( 0 0 0 )", f"( 0 0 {change.decode()} ) ( 0 0 0 )", 1).encode()
+
+
+def _found_scene_run():
+    from tests.test_determinism import SCENE
+
+    return SCENE.replace("count = 24\n", "count = 244\n").encode()
 
 
 def _found_bvh():
@@ -70,4 +77,8 @@ def test_found_inputs_stay_fixed(tmp_path, target, data):
         data = _found_glb(tmp_path)
     if target == "bvh":
         data = _found_bvh()
-    assert check(target, data, tmp_path / f"input{SUFFIX[target]}")["outcome"] != "ok"
+    if target == "scene_run":
+        data = _found_scene_run()
+        warm_up(target, tmp_path / "warm.toml")  # (the first build loads the kernels)
+    outcome = check(target, data, tmp_path / f"input{SUFFIX[target]}")["outcome"]
+    assert outcome == "ok" if target == "scene_run" else outcome != "ok"  # (a valid scene, in time)
