@@ -41,7 +41,7 @@ fi
 case "$job" in
   setup) ;;
   demo) exec .venv/bin/oslecs run scenes/demo.toml --out demo.mp4 "$@" ;;
-  test) exec .venv/bin/python -m pytest "$@" ;;
+  test) exec .venv/bin/python -m pytest -n "${OSLECS_TEST_WORKERS:-auto}" --dist loadfile "$@" ;;
   fuzz) exec .venv/bin/python -m benchmarks.fuzz "$@" ;;
   *) echo "usage: bash run.sh [demo|test|fuzz|setup] [arguments]" >&2; exit 2 ;;
 esac
