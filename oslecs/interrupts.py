@@ -102,5 +102,7 @@ def _handling(signals, defer: bool):
         raise Interrupted(signum) from e
     finally:
         _deferring -= defer
+        if not defer:
+            _pending = None  # (one that a library swallowed: it must not stop the next command)
         for s, h in previous.items():
             signal.signal(s, h)

@@ -94,3 +94,31 @@ def test_sigkill_takes_the_encoder_and_the_next_run_removes_the_partial(tmp_path
     with open_writer(tmp_path / "next.gif", fps=10) as w:
         w.write(np.zeros((16, 16, 3), np.uint8))
     assert leftovers(tmp_path) == [mine.name, "next.gif"]
+
+
+def test_during_a_run_a_signal_is_noted_and_raised_at_the_next_check():
+    from oslecs import interrupts
+
+    reached, before = False, signal.getsignal(signal.SIGTERM)
+    with pytest.raises(interrupts.Interrupted) as e:
+        with interrupts.deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)  # the handler has run by now, and raised nothing here
+            reached = True
+            interrupts.check()
+    assert reached and e.value.signum == signal.SIGTERM and interrupts.pending() is None
+    assert signal.getsignal(signal.SIGTERM) is before  # the previous handler is back
+
+
+def test_a_signal_a_library_wrapped_in_its_own_exception_still_reads_as_the_signal():
+    from oslecs import interrupts
+
+    with pytest.raises(interrupts.Interrupted) as e:
+        with interrupts.install():
+            try:
+                os.kill(os.getpid(), signal.SIGHUP)
+                time.sleep(0.05)
+            except KeyboardInterrupt as k:  # as ctypes does: ArgumentError from the KeyboardInterrupt
+                raise ValueError("wrapped") from k
+    assert e.value.signum == signal.SIGHUP and isinstance(e.value.__cause__, ValueError)
+    assert interrupts.pending() is None
