@@ -339,9 +339,9 @@ def check_output(path: str | os.PathLike, *, estimate: int = 0) -> None:
     """Before any work: the output's folder exists and takes a new file (a probe is created and
     removed), and its free space holds ``estimate`` bytes."""
     import shutil
-    import uuid
 
     from .errors import ResourceError
+    from .video import partial_path
 
     path = Path(path)
     folder = path.parent
@@ -352,7 +352,7 @@ def check_output(path: str | os.PathLike, *, estimate: int = 0) -> None:
         raise ApiError(f"{path}: is a folder; a {path.suffix} output is one file")
     if path.exists() and not path.is_dir() and not path.suffix:
         raise ApiError(f"{path}: is a file; an output without an extension is a folder of PNG frames")
-    probe = folder / f".{path.name}.probe-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    probe = partial_path(path)  # (named as a writer's temporary: a killed run's is swept like one)
     try:
         probe.mkdir()
         probe.rmdir()

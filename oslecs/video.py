@@ -33,7 +33,7 @@ __all__ = ["FrameWriter", "Mp4Writer", "PngSequenceWriter", "GifWriter", "open_w
 
 _log = logging.getLogger(__name__)
 # .NAME.partial-PID-XXXXXXXX[.ext] (a writer's temporary), .NAME.old-PID-XXXXXXXX (a replaced PNG folder)
-_TEMPORARY = re.compile(r"^\..+\.(?:partial|old|probe)-(\d+)-[0-9a-f]{8}(?:\.[A-Za-z0-9]+)?$")
+_TEMPORARY = re.compile(r"^\..+\.(?:partial|old)-(\d+)-[0-9a-f]{8}(?:\.[A-Za-z0-9]+)?$")
 
 
 def _alive(pid: int) -> bool:

@@ -278,4 +278,4 @@ def test_output_checks_before_work(tmp_path, monkeypatch):
     need = output_size_estimate("y", 640, 360, 300)
     with pytest.raises(ResourceError, match="needs about .* has 1000 bytes free"):
         check_output(tmp_path / "y", estimate=need)
-    assert list(tmp_path.iterdir()) and not [p for p in tmp_path.iterdir() if ".probe-" in p.name]
+    assert list(tmp_path.iterdir()) and not [p for p in tmp_path.iterdir() if ".partial-" in p.name]
