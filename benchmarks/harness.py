@@ -36,6 +36,7 @@ from systems.pose_sharing import shared_count
 from systems.schedule import FRAME
 
 from .machine import _cpu_times, _fill, _fill_streaming, _load, machine, steal_fraction, stream
+from .agents import AGENT_SIZES, bench_agents, format_agents
 from .propagation import PROPAGATION_JOINTS, bench_propagation, format_propagation
 from .reference import NaivePipeline, skin_before
 from .report import _target, markdown
@@ -75,6 +76,11 @@ def add_arguments(p) -> None:
     p.add_argument("--propagation", action="store_true",
                    help="instead: post-effect partial propagation against full forward kinematics, on synthetic "
                         "humanoid skeletons (no model file needed)")
+    p.add_argument("--agents", action="store_true",
+                   help="instead: agents' avoidance (grid + ORCA) on a crossing at 2 agents/m^2, against RVO2 "
+                        "through pyrvo when it is installed; --sizes are agent counts (default: "
+                        f"{' '.join(map(str, AGENT_SIZES))})")
+    p.add_argument("--no-rvo2", action="store_true", help="with --agents: do not run RVO2")
     p.add_argument("--characters", type=int, default=1000,
                    help="characters, each with one post-effect, for --propagation (default: %(default)s)")
     p.add_argument("--joints", nargs="+", type=int, default=list(PROPAGATION_JOINTS), metavar="J",
@@ -479,6 +485,15 @@ def _check_counts(**counts) -> None:
 
 def run_from_args(args) -> int:
     """``oslecs bench`` (the arguments of :func:`add_arguments`): run, print, write; the exit status."""
+    if getattr(args, "agents", False):
+        sizes = args.sizes or ([1000] if args.quick else list(AGENT_SIZES))
+        frames = args.frames if args.frames is not None else (3 if args.quick else 20)
+        _check_counts(sizes=(min(sizes), 1), frames=(frames, 1), warmup=(args.warmup or 0, 0))
+        report = bench_agents(sizes, frames=frames, warmup=3 if args.warmup is None else args.warmup,
+                              seed=args.seed, rvo2=not args.no_rvo2)
+        print(format_agents(report))
+        _write(report, Path(args.out or "benchmarks/results/agents.json"))
+        return 0
     if getattr(args, "propagation", False):
         frames = 60 if args.frames is None else args.frames
         _check_counts(characters=(args.characters, 1), frames=(frames, 1), warmup=(args.warmup or 0, 0))

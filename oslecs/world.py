@@ -12,6 +12,7 @@ from numpy.typing import ArrayLike
 from systems.pose_sharing import shared_count
 from systems.schedule import FRAME
 
+from .agents import AgentControl
 from .attachments import AttachmentControl
 from .entities import Entities
 from .errors import ApiError
@@ -24,7 +25,7 @@ if TYPE_CHECKING:
     from .effects import EffectGroup, EffectKind
 
 
-class World(LayerControl, AttachmentControl):
+class World(LayerControl, AttachmentControl, AgentControl):
     """Characters of any number of models, animated together by the frame's systems.
 
     >>> world = World()
@@ -51,6 +52,8 @@ class World(LayerControl, AttachmentControl):
         self._entities = Entities()  # each id's table slot (an index into _table_list) and row
         self._effect_kinds = None  # name -> EffectKind, the built-in ones first (created on first use)
         self._attachments = {}  # (id(parent model), id(prop model)) -> AttachmentGroup
+        self._agents = None  # the agents table (oslecs.agents.Agents), made on first use
+        self._structure = 0  # changes with every spawn and despawn (rows of agents' characters may move)
         self.time = 0.0
         #: The stages :meth:`step` runs over each table, in order (:data:`systems.schedule.FRAME`;
         #: a benchmark may time a variant of one stage).
@@ -141,6 +144,7 @@ class World(LayerControl, AttachmentControl):
         if count == 0:
             return np.zeros(0, np.int64)
         ids = self._entities.new(count, self._table_list.index(table), table.count)
+        self._structure += 1
         start, stop = table.append(ids, clip_id, times, speeds, weights, mode_id, places)
         table.pose(start, stop)
         return ids
@@ -152,6 +156,8 @@ class World(LayerControl, AttachmentControl):
         stay where they were.
         """
         ids = self._check_ids(ids)
+        self._remove_agents(ids)
+        self._structure += 1
         reg = self._entities
         slots = reg.slot[ids]
         for slot in np.unique(slots):
@@ -191,6 +197,7 @@ class World(LayerControl, AttachmentControl):
         if not math.isfinite(dt):  # math, not numpy, for a float: 0.08 against 1.6 us a call
             raise ApiError(f"dt: expected a finite number of seconds, got {dt}")
         self.time += dt
+        self._step_agents(dt, timings)
         for table in self._frame_order():
             table.time = self.time
             if table.count:

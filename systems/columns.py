@@ -50,6 +50,34 @@ def column_specs(layers: int, joints: int, vertices: int) -> dict:
     }
 
 
+def agent_column_specs() -> dict:
+    """The agents table's columns (:mod:`oslecs.agents`): name -> (shape after the agent axis,
+    dtype, initial value). Positions and velocities are on the ground plane, ``(x, z)`` in metres
+    and metres per second; headings in radians about +y (0 faces +z, pi/2 faces +x)."""
+    return {
+        "agent_entity": ((), np.int64, -1),  # the character (entity id) the agent moves
+        "agent_position": ((2,), np.float64, 0.0),
+        "agent_velocity": ((2,), np.float64, 0.0),
+        "agent_preferred": ((2,), np.float64, 0.0),  # velocity toward the goal (steer)
+        "agent_new_velocity": ((2,), np.float64, 0.0),  # velocity avoidance permits (avoid)
+        "agent_heading": ((), np.float64, 0.0),
+        "agent_radius": ((), np.float64, 0.3),
+        "agent_speed": ((), np.float64, 1.3),  # preferred speed
+        "agent_max_speed": ((), np.float64, 2.0),
+        "agent_max_accel": ((), np.float64, 3.0),  # m/s^2 toward the preferred velocity
+        "agent_turn_rate": ((), np.float64, 4.7),  # rad/s (270 degrees a second)
+        "agent_goal": ((), np.int32, -1),  # row of the goal bank; -1: no goal (stand)
+        "agent_cursor": ((), np.int32, 0),  # waypoint, path segment, exit or wander draw reached
+        "agent_arrived": ((), np.int8, 0),
+        "agent_lateral": ((), np.float64, 0.0),  # offset to the left of a path
+        "agent_target": ((2,), np.float64, 0.0),  # the point steered for
+        "agent_key": ((), np.int64, 0),  # random stream of the agent (wander targets)
+        "agent_gait_speed": ((), np.float64, 0.0),  # speed the locomotion plays at (smoothed)
+        "agent_base": ((3, 3), np.float64, 0.0),  # placement's linear part at heading 0
+        "agent_height": ((), np.float64, 0.0),  # placement's y over the ground
+    }
+
+
 #: Alignment in bytes of the arrays the kernels stream through: a cache line (and an AVX-512
 #: register). numpy aligns to 16 bytes, so a vector of 8 or 16 float32 in an array's row straddled
 #: two cache lines one time in two or every time, depending on where malloc put the array.

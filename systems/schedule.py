@@ -8,7 +8,8 @@ from typing import Callable
 
 from .blending import blend_layers
 from .clock import advance_clocks
-from .columns import column_specs
+from .columns import agent_column_specs, column_specs
+from .crowd import avoid_agents, drive_characters, move_agents, steer_agents
 from .effects import apply_post_effects, apply_pre_effects
 from .local_to_model import local_to_model
 from .pose_sharing import copy_shared_poses, share_poses
@@ -93,6 +94,29 @@ FRAME = (
           rows="due rows and moved held rows, skinning on", repose=True),
 )
 
+#: The agents' stages (:mod:`systems.crowd`), run over the world's agents table once a frame before
+#: the model tables; ``drive_characters`` writes the agents' characters' placements and gait layers
+#: (table columns, named in ``state_writes``), which the tables' stages then read.
+AGENT_FRAME = (
+    Stage("steer_agents", steer_agents, "steer",
+          reads=("agent_position", "agent_velocity", "agent_speed", "agent_max_accel", "agent_goal", "agent_cursor",
+                 "agent_arrived", "agent_lateral", "agent_key", "agent_target"),
+          writes=("agent_cursor", "agent_arrived", "agent_target", "agent_preferred"),
+          rows="every agent (nothing in a frame of dt = 0)"),
+    Stage("avoid_agents", avoid_agents, "avoid",
+          reads=("agent_position", "agent_velocity", "agent_radius", "agent_preferred", "agent_max_speed"),
+          writes=("agent_new_velocity",), rows="every agent (nothing in a frame of dt = 0)"),
+    Stage("move_agents", move_agents, "move",
+          reads=("agent_position", "agent_new_velocity", "agent_radius", "agent_heading", "agent_turn_rate"),
+          writes=("agent_position", "agent_velocity", "agent_heading"), rows="every agent (nothing when dt = 0)"),
+    Stage("drive_characters", drive_characters, "drive",
+          reads=("agent_velocity", "agent_position", "agent_heading", "agent_gait_speed", "agent_base",
+                 "agent_height"),
+          writes=("agent_gait_speed",), state_writes=("placement", "layer_weight", "layer_speed"),
+          rows="every agent's character"),
+)
+
+
 #: The stages that re-pose a table between frames (joint matrices and mesh from its local pose).
 REPOSE = tuple(s for s in FRAME if s.repose)
 
@@ -100,7 +124,13 @@ REPOSE = tuple(s for s in FRAME if s.repose)
 def check(stages=FRAME, given=BETWEEN_FRAMES) -> list:
     """Problems of a stage order, as sentences: a column that is not one, or table state that no
     earlier stage (nor ``given``, the state set before the stages run) writes. Every column is
-    written when a row is spawned, so any column may be read."""
+    written when a row is spawned, so any column may be read. (For :data:`AGENT_FRAME`, the columns
+    are the agents table's and the state the model tables' columns it writes.)"""
+    if stages is AGENT_FRAME:
+        columns, state = set(agent_column_specs()), set(column_specs(1, 1, 1))
+        return [f"{s.name}: {name!r} is not a column" for s in stages for name in s.reads + s.writes
+                if name not in columns] + [f"{s.name}: {name!r} is not a table column" for s in stages
+                                           for name in s.state_writes if name not in state]
     columns = set(column_specs(1, 1, 1))
     have = set(given)
     problems = []
