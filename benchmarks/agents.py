@@ -134,3 +134,60 @@ def format_agents(report: dict) -> str:
         lines.append(f"| {o['agents']:,} | {o['avoid_ms']:.2f} | {o['avoid_us_per_agent']:.2f} | "
                      f"{o['agents_frame_ms']:.2f} | {rv} | {ov} |")
     return "\n".join(lines)
+
+
+def foot_sliding(model, speeds=(0.8, 1.3, 2.0), *, seconds: float = 6.0, fps: float = 30.0, gait=None,
+                 turn: bool = False, threshold: float = 0.012, window=None) -> dict:
+    """Planted-foot travel per metre walked (cm/m) of one agent of ``model`` (with its measured gait)
+    walking from standstill toward a point at each preferred speed: for each side, the lowest of its
+    foot joints is planted in a frame where it is within 3% of a leg length of its lowest height over
+    the walk, and stays so in the next; its horizontal travel over such frame pairs, summed over both
+    sides, over the distance the agent walked. ``turn``: the point is off to the side, so the agent
+    turns while it walks."""
+    from oslecs import locomotion
+    from oslecs.agents import Point
+    from oslecs.profile import model_profile
+    from oslecs.world import World
+
+    if gait is not None:
+        model = gait.model
+    else:
+        model = locomotion.in_place(model)
+        gait = locomotion.gait(model)
+    prof = model_profile(model)
+    sides = [[prof.roles[f"{s}_{r}"] for r in ("foot", "toe") if f"{s}_{r}" in prof.roles] for s in ("left", "right")]
+    rest = model.skeleton.rest_world[:, :3, 3]
+    up = np.asarray(prof.up)
+    leg = float((rest[prof.roles["hips"]] - rest[sides[0][0]]) @ up)
+    out = {}
+    for s in speeds:
+        world = World(layers=3)
+        ids = world.spawn(model, 1)
+        world.add_agents(ids, speed=s, gait=gait)
+        world.set_goals(ids, Point((s * seconds * 0.5, s * seconds) if turn else (0.0, s * seconds)))
+        scale = 1.0
+        feet, walked = [], 0.0
+        last = world.agent_state()["position"][0]
+        for f in range(int(seconds * fps)):
+            world.step(1 / fps if f else 0.0)
+            m = world.joint_world_matrices(model)[0].astype(np.float64)
+            feet.append([m[j, :3, 3] for j in sum(sides, [])])
+            p = world.agent_state()["position"][0]
+            walked += float(np.linalg.norm(p - last))
+            last = p
+        feet = np.asarray(feet)  # (F, joints, 3), world: y up
+        slide, k = 0.0, 0
+        for joints in sides:
+            fj = feet[:, k: k + len(joints)]
+            k += len(joints)
+            low = np.argmin(fj[..., 1], axis=1)
+            pos = fj[np.arange(len(fj)), low]
+            h = pos[:, 1]
+            planted = h <= h.min() + threshold * leg * scale
+            if window is not None:
+                planted[: int(window[0] * fps)] = False
+                planted[int(window[1] * fps):] = False
+            both = planted[:-1] & planted[1:] & (low[:-1] == low[1:])
+            slide += float(np.sum(np.linalg.norm(np.diff(pos[:, [0, 2]], axis=0), axis=1)[both]))
+        out[f"{s:g}"] = {"speed": s, "walked_m": walked, "sliding_cm_per_m": 100 * slide / max(walked, 1e-9)}
+    return out

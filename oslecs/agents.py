@@ -202,7 +202,25 @@ class Rectangle:
         return self.polygon().contains(p, margin)
 
 
-OBSTACLES = (Circle, Polygon, Rectangle)
+@dataclass(frozen=True)
+class Wall:
+    """A wall along the polyline ``points`` (x, z), at least two; ``thickness`` metres thick."""
+
+    points: tuple
+    thickness: float = 0.0
+
+    def pieces(self) -> np.ndarray:
+        p = _points(self.points, "Wall.points", at_least=2)
+        t = float(self.thickness)
+        if not math.isfinite(t) or t < 0:
+            raise ApiError(f"Wall.thickness: expected a thickness in metres >= 0, got {self.thickness!r}")
+        return np.concatenate([p[:-1], p[1:], np.full((len(p) - 1, 1), t / 2)], axis=1)
+
+    def contains(self, p, margin):
+        return _distance_to_pieces(p, self.pieces()) < margin
+
+
+OBSTACLES = (Circle, Polygon, Rectangle, Wall)
 
 
 def _inside(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -326,7 +344,7 @@ class Agents:
     def set_obstacles(self, obstacles) -> None:
         for o in obstacles:
             if not isinstance(o, OBSTACLES):
-                raise ApiError("obstacles: expected oslecs.agents Circle, Polygon or Rectangle, "
+                raise ApiError("obstacles: expected oslecs.agents Circle, Polygon, Rectangle or Wall, "
                                f"got {type(o).__name__}")
         pieces = [o.pieces() for o in obstacles]
         self.obstacles = list(obstacles)
@@ -497,7 +515,7 @@ class AgentControl:
 
     def set_obstacles(self, obstacles) -> None:
         """The static obstacles agents walk around (:class:`Circle`, :class:`Polygon`,
-        :class:`Rectangle`), replacing any before."""
+        :class:`Rectangle`, :class:`Wall`), replacing any before."""
         self.agents.set_obstacles(list(obstacles))
 
     def set_avoidance(self, **settings) -> None:

@@ -54,6 +54,11 @@ def _as_u64(values) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.int64).view(np.uint64) if a.dtype.kind == "i" else a.astype(np.uint64)
 
 
+def derive_seed(*parts) -> int:
+    """A seed in 0 .. 2**31 - 1 made from ``parts`` (a group's seed from the scene seed and its index)."""
+    return zlib.crc32(repr(parts).encode()) & 0x7FFFFFFF
+
+
 def _seed(seed) -> int:
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ApiError(f"seed: expected an integer, got {seed!r}")

@@ -7,7 +7,6 @@ import math
 import os
 import sys
 import time as _time
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,15 +15,14 @@ import numpy as np
 from . import interrupts
 from .errors import ApiError
 from .placement import UP_ROTATIONS, headings, placement_matrices, positions
-from .random import Pick, draw_value, uniform01
+from .random import Pick, derive_seed, draw_value, uniform01
 from .scene import Scene
 from .world import World
 
 _log = logging.getLogger(__name__)
 
 
-def _seed(*parts) -> int:
-    return zlib.crc32(repr(parts).encode()) & 0x7FFFFFFF
+_seed = derive_seed
 
 
 def draw(value, seed, stream, keys) -> np.ndarray:
@@ -134,6 +132,40 @@ def _attach_props(run: Run, gi: int, g: dict, ids: np.ndarray, seed: int, keys: 
         run.carried.append(Carried(gi, model, props, ids[chosen], att["joint"], offset))
 
 
+def _obstacles(run: Run) -> None:
+    """The scene's obstacles and avoidance settings into the world; the drawn ones as static props."""
+    from .props import prop_from_mesh
+    from .scene_agents import obstacle_meshes, scene_obstacles
+
+    data, world = run.scene.data, run.world
+    world.set_obstacles(scene_obstacles(data))
+    settings = {k: v for k, v in data["avoidance"].items() if k != "area"}
+    world.set_avoidance(**settings)
+    for k, (mesh, rgb) in enumerate(obstacle_meshes(data)):
+        model = prop_from_mesh(mesh, name=f"obstacle{k}")
+        ids = world.spawn(model, 1)
+        run.tints[model] = (ids, np.asarray([rgb[:3]], np.float64))
+
+
+def _make_agents(run: Run, gi: int, g: dict, ids: np.ndarray, seed: int, keys: np.ndarray) -> None:
+    from .scene_agents import agent_radii, goal_of, goal_seed
+
+    a = g["agents"]
+    n = len(ids)
+    kwargs = {}
+    if a["max_speed"] is not None:
+        kwargs["max_speed"] = draw(a["max_speed"], seed, "agents.max_speed", keys)
+    speed = draw(a["speed"], seed, "agents.speed", keys)
+    if "max_speed" in kwargs:
+        kwargs["max_speed"] = np.maximum(kwargs["max_speed"], speed)
+    run.world.add_agents(ids, radius=agent_radii(g, seed, n), speed=speed, max_accel=a["max_accel"],
+                         turn_rate=a["turn_rate"], gait=run.scene.gaits.get(gi), **kwargs)
+    start = run.world.agent_state(ids)["position"]
+    goal = goal_of(a["goal"], start)
+    if goal is not None:
+        run.world.set_goals(ids, goal, seed=goal_seed(a["goal"], seed))
+
+
 def build(scene: Scene, effect_kinds=None, *, max_memory: int | None = None) -> Run:
     """Spawn every group of ``scene`` into a fresh World (deterministic for a given scene and seed);
     a scene that does not fit in ``max_memory`` (default: the memory available) is refused first."""
@@ -146,8 +178,11 @@ def build(scene: Scene, effect_kinds=None, *, max_memory: int | None = None) -> 
     groups, events, all_pos = [], [], []
     tints = {}
     run = Run(scene, world, groups, events, tints)
+    agents = any(g["agents"] is not None for g in data["crowd"])
+    if agents:
+        _obstacles(run)
     for gi, g in enumerate(data["crowd"]):
-        model = scene.models[g["model"]]
+        model = scene.agent_models[g["model"]] if g["agents"] is not None else scene.models[g["model"]]
         mspec = data["models"][g["model"]]
         seed = g["seed"] if g["seed"] is not None else _seed(scene_seed, "crowd", gi)
         n = g["count"]
@@ -211,6 +246,8 @@ def build(scene: Scene, effect_kinds=None, *, max_memory: int | None = None) -> 
         velocity = draw(g["travel"], seed, "travel", keys)
         direction = np.stack([np.sin(head), np.zeros(n), np.cos(head)], axis=1)
         groups.append(Group(model, ids, g, seed, velocity if np.any(velocity != 0) else None, direction))
+        if g["agents"] is not None:
+            _make_agents(run, gi, g, ids, seed, keys)
         _attach_props(run, gi, g, ids, seed, keys)
     events.sort(key=lambda e: e[0])
     pos = np.concatenate(all_pos) if all_pos else np.zeros((0, 3))

@@ -48,6 +48,8 @@ class Scene:
     model_paths: dict = field(default_factory=dict)  # name -> resolved path or "procedural:..."
     effect_kinds: dict = field(default_factory=dict)  # user effect kinds from [scene] effects, by name
     warnings: list = field(default_factory=list)  # Problems that do not stop the run (implausible retargets)
+    agent_models: dict = field(default_factory=dict)  # name -> the model made in place, for agent groups
+    gaits: dict = field(default_factory=dict)  # crowd group index -> oslecs.locomotion.Gait (agent groups)
 
     @property
     def crowd(self) -> list:
@@ -212,6 +214,10 @@ def _check_references(scene: Scene, problems: list) -> None:
                                         f"no model named {att['model']!r} in [models]"
                                         f"{_did_you_mean(att['model'], data['models'])}"))
     _check_carry_cycles(data["crowd"], problems)
+    if not problems:
+        from .scene_agents import check_agents
+
+        check_agents(data, problems)
     cam = data["camera"]
     if cam["mode"] == "follow" and data["crowd"]:
         if cam["group"] >= len(data["crowd"]):
@@ -268,6 +274,39 @@ def _resolve(scene: Scene, problems: list, assets, load_models: bool) -> None:
     if not problems and load_models:
         for i, group in enumerate(data["crowd"]):
             _check_group(scene, i, group, problems)
+            if group["agents"] is not None and not problems:
+                _gait(scene, i, group, problems)
+
+
+def _gait(scene, i, group, problems) -> None:
+    """The group's gait, on its model made in place (both kept on the scene)."""
+    from . import locomotion
+    from .errors import ApiError
+
+    name = group["model"]
+    model = scene.agent_models.get(name)
+    if model is None:
+        model = scene.agent_models[name] = locomotion.in_place(scene.models[name])
+    spec = group["agents"]["gait"]
+    scale = scene.data["models"][name]["scale"]
+    idle = ... if spec["idle"] is None else (spec["idle"] or None)
+    speeds = None if spec["speeds"] is None else [v / scale for v in spec["speeds"]]
+    key = (name, repr(idle), tuple(spec["cycles"] or ()), tuple(speeds or ()))
+    for j, other in scene.gaits.items():
+        if other.model is model and getattr(other, "_key", key) != key:
+            problems.append(Problem(f"crowd[{i}].agents.gait", f"crowd[{j}] plays another gait with model {name!r}; "
+                                                               "groups of one model share one gait"))
+            return
+        if other.model is model:
+            scene.gaits[i] = other
+            return
+    try:
+        gait = locomotion.gait(model, idle=idle, cycles=spec["cycles"], speeds=speeds)
+    except ApiError as e:
+        problems.append(Problem(f"crowd[{i}].agents.gait", str(e).removeprefix("gait: ")))
+        return
+    object.__setattr__(gait, "_key", key)
+    scene.gaits[i] = gait
 
 
 def _check_effect_value(kind: str, key: str, value, size: int, option: bool, where: str, problems: list) -> None:

@@ -303,6 +303,100 @@ ATTACHMENT = Table({
        "and `up`, and the offset is in metres whatever the carrier's scale: with no offset or rotation the "
        "prop's origin is at the joint and its up axis along the joint's y axis.", array=True)
 
+GOAL_KINDS = ("none", "point", "offset", "waypoints", "path", "wander", "exits")
+_GROUND_POINT = vector(2, sizes=(2, 3))  # [x, z], or [x, y, z] with y left out
+
+
+def _goal_extra(out, path, problems):
+    kind = out.get("kind")
+    need = {"point": ["at"], "offset": ["by"], "waypoints": ["points"], "path": ["points"], "wander": ["area"],
+            "exits": ["exits"]}.get(kind, [])
+    for key in need:
+        if out.get(key) is None:
+            problems.append(Problem(f"{path}.{key}", f'required for goal kind "{kind}"'))
+    pts = out.get("points")
+    if kind == "path" and pts is not None and len(pts) < 2:
+        problems.append(Problem(f"{path}.points", f"a path needs at least two points, got {len(pts)}"))
+    if kind == "waypoints" and pts is not None and len(pts) < 1:
+        problems.append(Problem(f"{path}.points", "expected at least one waypoint"))
+    area = out.get("area")
+    if kind == "wander" and area is not None and (area[2] <= area[0] or area[3] <= area[1]):
+        problems.append(Problem(f"{path}.area", "expected [x0, z0, x1, z1] with x0 < x1 and z0 < z1, "
+                                                f"got {show(area)}"))
+    then, exits = out.get("then"), out.get("exits")
+    if then is not None and exits is not None and len(then) != len(exits):
+        problems.append(Problem(f"{path}.then", f"expected one point per exit ({len(exits)}), got {len(then)}"))
+    for key in ("at", "by", "points", "exits", "then"):  # [x, y, z] -> [x, z]
+        v = out.get(key)
+        if key in ("at", "by") and v is not None:
+            out[key] = [v[0], v[-1]]
+        elif v is not None:
+            out[key] = [[p[0], p[-1]] for p in v]
+
+
+GOAL = Table({
+    "kind": string("none", doc="where the agents go: nowhere (they stand and make way), a point, a point of their "
+                               "own (offset from where each starts), waypoints in order, along a path, wandering "
+                               "in an area, or to the nearest of several exits",
+                   choices=GOAL_KINDS),
+    "at": vector(2, None, sizes=(2, 3), doc="the point (point); ground points are [x, z] (or [x, y, z], y unused)",
+                 unit="m", example="[12, 0]"),
+    "by": vector(2, None, sizes=(2, 3), doc="each agent's goal is its start moved by this (offset)", unit="m",
+                 example="[18, 0]"),
+    "points": list_of(_GROUND_POINT, default=None, doc="waypoints (waypoints) or the polyline followed (path, at "
+                                                       "least two)", unit="m", example="[[0, 0], [10, 5], [20, 0]]"),
+    "loop": boolean(False, doc="start the waypoints again after the last (waypoints)"),
+    "width": number(0.0, doc="width of the path's lane: each agent keeps a seeded offset across it (path)",
+                    unit="m", low=0),
+    "lookahead": number(1.5, doc="distance ahead on the path the agents aim at (path)", unit="m", positive=True),
+    "area": vector(4, None, doc="[x0, z0, x1, z1] box the agents wander in (wander)", unit="m"),
+    "exits": list_of(_GROUND_POINT, default=None, doc="exit points; each agent heads for the nearest (exits)",
+                     unit="m", example="[[0, -10], [15, 0]]"),
+    "then": list_of(_GROUND_POINT, default=None, doc="where the agents go after passing each exit, one per exit "
+                                                     "(exits; default: they stop at the exit)", unit="m"),
+    "reach": number(None, doc="distance at which a point counts as reached (default: 0.5 for a point, 0.8 "
+                              "waypoints and paths, 0.6 wander and exits)", unit="m", positive=True),
+    "seed": number(None, integer=True, doc="seed of the lanes and wander targets (default: from the group seed)"),
+}, doc="The agents' goal.", extra=_goal_extra)
+
+GAIT = Table({
+    "idle": string(None, doc="clip played standing (default: a clip named like idle, stand or breath; \"\" for "
+                             "none)"),
+    "cycles": list_of(string(), default=None, doc="moving cycles, any order (default: clips named like walk and "
+                                                  "run)", example='["walk", "run"]'),
+    "speeds": list_of(number(positive=True), default=None, doc="each cycle's ground speed at playback rate 1 "
+                                                               "(default: measured from its feet)", unit="m/s"),
+}, doc="The locomotion an agent's character plays: the cycles blend by the agent's speed (phase-synced), played "
+       "at the rate that makes the feet's ground speed the agent's; clips with root motion are made in place "
+       "(the agent moves the character).")
+
+
+def _agents_extra(out, path, problems):
+    gait = out.get("gait") or {}
+    if gait.get("speeds") is not None and gait.get("cycles") is None:
+        problems.append(Problem(f"{path}.gait.speeds", "give the cycles too (gait.cycles), in the same order"))
+    elif gait.get("speeds") is not None and len(gait["speeds"]) != len(gait["cycles"]):
+        problems.append(Problem(f"{path}.gait.speeds", f"expected one speed per cycle ({len(gait['cycles'])}), "
+                                                       f"got {len(gait['speeds'])}"))
+
+
+AGENTS = Table({
+    "radius": dist(0.3, doc="radius of each agent (kept apart by twice it)", unit="m", low=0.01, high=100),
+    "speed": dist(1.3, doc="preferred walking speed", unit="m/s", low=0.01, high=100,
+                  example="{normal = [1.3, 0.15], clip = [0.9, 1.7]}"),
+    "max_speed": dist(None, doc="fastest the agent goes to make way (default: 1.5 x its speed, at least +0.5)",
+                      unit="m/s", low=0.01, high=150),
+    "max_accel": number(3.0, doc="how fast the agent changes velocity toward where it wants to go", unit="m/s^2",
+                        positive=True),
+    "turn_rate": number(270.0, doc="how fast the character turns to face its velocity", unit="degrees/s",
+                        positive=True),
+    "goal": GOAL,
+    "gait": GAIT,
+}, doc="Makes the group's characters agents: each walks toward its goal, avoiding the other agents (of every "
+       "group) and the obstacles (ORCA), and its character's placement and locomotion follow it. The agents start "
+       "at the placement, facing the `facing` direction.", default=None, extra=_agents_extra)
+
+
 def _crowd_extra(out, path, problems):
     place, count = out.get("placement"), out.get("count")
     capacity = place.capacity() if isinstance(place, Placement) else None
@@ -336,6 +430,7 @@ CROWD = Table({
     "actions": ACTION,
     "effects": EFFECT,
     "attachments": ATTACHMENT,
+    "agents": AGENTS,
 }, doc="A group of characters of one model.", array=True, required=True, extra=_crowd_extra)
 
 def _joint_pairs(value, path, problems):
@@ -403,6 +498,51 @@ GROUND = Table({
     "size": number(0.0, doc="side of the square ground (0: fits the crowd)", unit="m", low=0),
     "shadows": string("contact", doc="contact darkening under characters, or none", choices=("contact", "none")),
 }, doc="The ground plane.")
+
+def _obstacle_extra(out, path, problems):
+    need = {"rectangle": ["center", "size"], "polygon": ["points"], "circle": ["center", "radius"],
+            "wall": ["points"]}.get(out.get("kind"), [])
+    for key in need:
+        if out.get(key) is None:
+            problems.append(Problem(f"{path}.{key}", f'required for obstacle kind "{out.get("kind")}"'))
+    least = {"polygon": 3, "wall": 2}.get(out.get("kind"), 0)
+    if out.get("points") is not None and len(out["points"]) < least:
+        problems.append(Problem(f"{path}.points", f"a {out['kind']} needs at least {least} points, "
+                                                  f"got {len(out['points'])}"))
+    size = out.get("size")
+    if size is not None and min(size) <= 0:
+        problems.append(Problem(f"{path}.size", f"expected a positive width and depth, got {show(size)}"))
+    if out.get("center") is not None:
+        out["center"] = [out["center"][0], out["center"][-1]]
+    if out.get("points") is not None:
+        out["points"] = [[p[0], p[-1]] for p in out["points"]]
+
+
+OBSTACLE = Table({
+    "kind": string(None, doc="shape on the ground", choices=("rectangle", "polygon", "circle", "wall"),
+                   required=True),
+    "center": vector(2, None, sizes=(2, 3), doc="centre [x, z] (rectangle, circle)", unit="m"),
+    "size": vector(2, None, doc="width along x and depth along z (rectangle)", unit="m"),
+    "angle": number(0.0, doc="turn about +y (rectangle)", unit="degrees"),
+    "radius": number(None, doc="radius (circle)", unit="m", positive=True),
+    "points": list_of(_GROUND_POINT, default=None, doc="corners [x, z] in order (polygon, at least three), or the "
+                                                       "line a wall runs along (wall, at least two)", unit="m",
+                      example="[[0, 0], [4, 0], [2, 3]]"),
+    "thickness": number(0.2, doc="thickness of a wall (wall)", unit="m", low=0),
+    "height": number(1.0, doc="height it is drawn with (0: not drawn; agents avoid it either way)", unit="m", low=0),
+    "color": color([0.62, 0.6, 0.56], doc="colour it is drawn with"),
+}, doc="Static obstacles agents walk around (walls, pillars, benches).", array=True, extra=_obstacle_extra)
+
+AVOIDANCE = Table({
+    "neighbour_distance": number(3.0, doc="agents further apart than this ignore each other", unit="m",
+                                 positive=True),
+    "max_neighbours": number(10, integer=True, low=1, high=64, doc="nearest agents each agent takes into account"),
+    "horizon": number(2.0, doc="how far ahead agents avoid each other", unit="s", positive=True),
+    "obstacle_horizon": number(1.0, doc="how far ahead agents avoid obstacles", unit="s", positive=True),
+    "area": vector(4, None, doc="[x0, z0, x1, z1]: the walkable area, walled in (default: unbounded); agents and "
+                                "goals must be inside it", unit="m"),
+}, doc="Local avoidance between agents (ORCA, as RVO2) and the walkable area.")
+
 
 def output_problems(path: str, resolution, fps, frames, keys=("output.path", "output.resolution", "output.frames")):
     """What is wrong with an output of ``resolution`` (w, h) pixels and ``frames`` (first, end) at
@@ -496,6 +636,8 @@ SCENE = Table({
     }, doc="The scene as a whole."),
     "models": Table({}, entry=MODEL, doc="Models by name."),
     "crowd": CROWD,
+    "obstacles": OBSTACLE,
+    "avoidance": AVOIDANCE,
     "camera": CAMERA,
     "level_of_detail": LEVEL_OF_DETAIL,
     "lights": LIGHT,

@@ -97,7 +97,9 @@ def validate(doc: dict, table: Table, path: str = "", problems: list | None = No
         if getattr(spec, "required", False):
             problems.append(Problem(_join(path, key), "missing required key"))
         elif isinstance(spec, Table):
-            if spec.array:
+            if spec.default is None:  # an optional table: None when left out
+                out[key] = None
+            elif spec.array:
                 out[key] = []
             elif spec.entry is not None:
                 out[key] = {}

@@ -25,7 +25,7 @@ from .avoidance import _closest
 
 WAYPOINTS, PATH, WANDER, EXITS, EACH = 1, 2, 3, 4, 5
 #: An agent heading for its last target slows so as to take at least this long to get there (s).
-ARRIVAL_TIME = 0.5
+ARRIVAL_TIME = 1.0
 
 
 @njit(inline="always", **JIT)

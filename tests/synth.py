@@ -99,3 +99,20 @@ def ozz_pair(n, seed=0):
     small = Workload("ozz", "", [Group(ozz_like_model(seed, joints=19, vertices=90), ("walk", "run"), effects=True)])
     (wa, (ta,)), (wb, _) = build_world(small, n, seed), build_world(small, n, seed)
     return wa, wb, ta.model
+
+
+def travelling_humanoid(speed: float = 1.2):
+    """The procedural humanoid whose walk carries its hips forward (+z) at ``speed`` m/s: root motion."""
+    import dataclasses
+
+    from oslecs.humanoid import humanoid
+    from oslecs.model import TRANSLATION
+
+    m = humanoid()
+    c = m.clips["walk"]
+    hips = m.skeleton.names.index("Hips")
+    k0, n = int(c.track_key_start[hips, TRANSLATION]), int(c.track_key_count[hips, TRANSLATION])
+    r0 = int(c.track_value_start[hips, TRANSLATION])
+    values = c.values.copy()
+    values[r0: r0 + n, 2] += (c.times[k0: k0 + n] * speed).astype(np.float32)
+    return dataclasses.replace(m, clips={**m.clips, "walk": dataclasses.replace(c, values=values)})
