@@ -386,8 +386,6 @@ class AgentControl:
         height over the ground). Agents spawned inside an obstacle are refused; overlapping agents
         are pushed apart by the avoidance over the next frames.
         """
-        from .world import World  # noqa: F401  (the mixin's host)
-
         ids = self._check_ids(ids)
         if len(ids) == 0:
             return

@@ -1,4 +1,4 @@
-"""The ``oslecs`` command line: ``run``, ``validate``, ``info``, ``retarget`` and ``bench``."""
+"""The ``oslecs`` command line: ``run``, ``validate``, ``trajectories``, ``info``, ``retarget`` and ``bench``."""
 
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ EXAMPLES = {
     "run": "examples:\n  oslecs run scenes/demo.toml\n  oslecs run scenes/fox_blend.toml --out fox.mp4 --frames 0:90 "
            "--resolution 640x360",
     "validate": "example:\n  oslecs validate scenes/demo.toml",
+    "trajectories": "example:\n  oslecs trajectories scenes/evacuation.toml --out evacuation_paths.png",
     "info": "example:\n  oslecs info ../shared/assets/gltf/khronos/Fox.glb",
     "bench": "examples:\n  oslecs bench --sizes 1 100 1000 --frames 50 --out benchmarks/results/latest.json\n"
              "  oslecs bench --propagation --characters 1000 --joints 19 31 100",
@@ -54,6 +55,21 @@ def _validate(args) -> int:
     print(f"{args.scene}: ok: {len(groups)} crowd group(s), {sum(g['count'] for g in groups)} characters, "
           f"models {', '.join(scene.models)}, about {format_bytes(need)} of memory"
           + (f"; {len(scene.warnings)} warning(s)" if scene.warnings else ""))
+    return 0
+
+
+def _trajectories(args) -> int:
+    from .scene import SceneError, read_scene
+    from .trajectories import plot
+
+    try:
+        scene = read_scene(args.scene, assets=args.assets)
+    except SceneError as e:
+        print(e.report(), file=sys.stderr)
+        return 2
+    if args.seconds is not None and not 0 < args.seconds <= 3600:
+        raise SystemExit("oslecs trajectories: --seconds must be above 0 and at most 3600")
+    print(f"wrote {plot(scene, args.out, args.seconds)}")
     return 0
 
 
@@ -245,6 +261,15 @@ def build_parser(bench_options: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--assets", metavar="DIR", help="asset root for model paths")
     _memory_option(p)
     p.set_defaults(func=_validate)
+    p = sub.add_parser("trajectories", help="plot a scene's agents' paths (no rendering)",
+                       description="Simulate a scene's agents (no rendering) and plot their paths over the "
+                                   "obstacles, seen from above.",
+                       epilog=EXAMPLES["trajectories"], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scene", help="scene file (.toml) with [crowd.agents]")
+    p.add_argument("--out", required=True, help="image file (.png, .svg or .pdf)")
+    p.add_argument("--seconds", type=float, help="simulated time (default: the scene's duration)")
+    p.add_argument("--assets", metavar="DIR", help="asset root for model paths")
+    p.set_defaults(func=_trajectories)
     p = sub.add_parser("info", help="print a model's joints, clips and mesh sizes",
                        description="Load a BVH, glTF/GLB or MD5 file and print its joints, clips and mesh sizes.",
                        epilog=EXAMPLES["info"], formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -339,3 +339,15 @@ def test_scene_agents_are_deterministic():
             run.world.step(1 / 30 if f else 0.0)
         runs.append(run.world.agent_state()["position"].tobytes())
     assert runs[0] == runs[1]
+
+
+def test_cli_plots_trajectories(tmp_path):
+    from oslecs.cli import main
+
+    out = tmp_path / "paths.png"
+    assert main(["trajectories", str(SCENES / "crossing.toml"), "--out", str(out), "--seconds", "2"]) == 0
+    from PIL import Image
+
+    img = np.asarray(Image.open(out).convert("L"))
+    assert img.shape[0] > 200 and img.std() > 5  # a picture, not a blank page
+    assert not list(tmp_path.glob(".*partial*"))
