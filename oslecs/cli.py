@@ -41,12 +41,9 @@ def _info(args) -> int:
 def _validate(args) -> int:
     from .limits import format_bytes
     from .runner import check_output, check_resources
-    from .scene import SceneError, read_scene
 
-    try:
-        scene = read_scene(args.scene, assets=args.assets)
-    except SceneError as e:
-        print(e.report(), file=sys.stderr)
+    scene = _read_or_report(args)
+    if scene is None:
         return 2
     _print_warnings(scene)
     need = check_resources(scene, max_memory=args.max_memory)
@@ -58,14 +55,22 @@ def _validate(args) -> int:
     return 0
 
 
-def _trajectories(args) -> int:
+def _read_or_report(args):
+    """``args.scene`` read and validated, or None after printing every problem (one per line)."""
     from .scene import SceneError, read_scene
-    from .trajectories import plot
 
     try:
-        scene = read_scene(args.scene, assets=args.assets)
+        return read_scene(args.scene, assets=args.assets)
     except SceneError as e:
         print(e.report(), file=sys.stderr)
+        return None
+
+
+def _trajectories(args) -> int:
+    from .trajectories import plot
+
+    scene = _read_or_report(args)
+    if scene is None:
         return 2
     if args.seconds is not None and not 0 < args.seconds <= 3600:
         raise SystemExit("oslecs trajectories: --seconds must be above 0 and at most 3600")
