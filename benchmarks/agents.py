@@ -165,7 +165,6 @@ def foot_sliding(model, speeds=(0.8, 1.3, 2.0), *, seconds: float = 6.0, fps: fl
         ids = world.spawn(model, 1)
         world.add_agents(ids, speed=s, gait=gait)
         world.set_goals(ids, Point((s * seconds * 0.5, s * seconds) if turn else (0.0, s * seconds)))
-        scale = 1.0
         feet, walked = [], 0.0
         last = world.agent_state()["position"][0]
         for f in range(int(seconds * fps)):
@@ -183,7 +182,7 @@ def foot_sliding(model, speeds=(0.8, 1.3, 2.0), *, seconds: float = 6.0, fps: fl
             low = np.argmin(fj[..., 1], axis=1)
             pos = fj[np.arange(len(fj)), low]
             h = pos[:, 1]
-            planted = h <= h.min() + threshold * leg * scale
+            planted = h <= h.min() + threshold * leg
             if window is not None:
                 planted[: int(window[0] * fps)] = False
                 planted[int(window[1] * fps):] = False

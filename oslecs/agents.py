@@ -32,7 +32,7 @@ from systems.columns import Columns, agent_column_specs
 from systems.steering import EACH, EXITS, PATH, WANDER, WAYPOINTS
 
 from .errors import ApiError
-from .limits import MAX_MAGNITUDE
+from .limits import MAX_MAGNITUDE, spec_bytes
 
 _MIN_CAPACITY = 16
 
@@ -223,6 +223,16 @@ class Wall:
 OBSTACLES = (Circle, Polygon, Rectangle, Wall)
 
 
+def first_obstacle(obstacles, p: np.ndarray, margin: np.ndarray) -> np.ndarray:
+    """``(n,) int``: for each point ``(n, 2)``, the index of the first of ``obstacles`` it is in (or
+    within its ``margin`` of), else -1."""
+    out = np.full(len(p), -1, np.int64)
+    for k, o in enumerate(obstacles):
+        hit = (out < 0) & o.contains(p, margin)
+        out[hit] = k
+    return out
+
+
 def _inside(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """Even-odd point-in-polygon test of ``p (n, 2)``."""
     x, z = p[:, 0:1], p[:, 1:2]
@@ -322,18 +332,15 @@ class Agents:
             return
         specs = agent_column_specs()
         if self.budget is not None:
-            each = sum(np.dtype(d).itemsize * int(np.prod(s, dtype=np.int64)) for s, d, _ in specs.values())
-            self.budget.check(capacity * each, f"{capacity:,} agents")
+            self.budget.check(capacity * spec_bytes(specs), f"{capacity:,} agents")
         new = Columns()
         for name, (shape, dtype, fill) in specs.items():
             arr = new[name] = np.zeros((capacity,) + shape, dtype)
             if fill != 0:
                 arr[:] = fill
-            arr[: self.count] = self.columns[name][: self.count] if name in self.columns else arr[: self.count]
+            if name in self.columns:
+                arr[: self.count] = self.columns[name][: self.count]
         self.columns, self.capacity = new, capacity
-
-    def view(self, name: str) -> np.ndarray:
-        return self.columns[name][: self.count]
 
     def rows_of(self, ids: np.ndarray) -> np.ndarray:
         rows = np.full(len(ids), -1, np.int64)
@@ -352,11 +359,7 @@ class Agents:
 
     def inside_obstacles(self, p: np.ndarray, margin: np.ndarray) -> np.ndarray:
         """``(n,) int``: the index of an obstacle each point is in (or within ``margin`` of), else -1."""
-        out = np.full(len(p), -1, np.int64)
-        for k, o in enumerate(self.obstacles):
-            hit = (out < 0) & o.contains(p, margin)
-            out[hit] = k
-        return out
+        return first_obstacle(self.obstacles, p, margin)
 
 
 class AgentControl:
@@ -488,12 +491,10 @@ class AgentControl:
             _positive(param[1], "Path.lookahead")
             if np.all(np.linalg.norm(np.diff(points, axis=0), axis=1) == 0):
                 raise ApiError("Path.points: the path has no length (every point the same)")
-        probe = points if kind != WANDER else np.array([[points[0, 0], points[0, 1]], [points[1, 0], points[1, 1]],
-                                                        [points[0, 0], points[1, 1]], [points[1, 0], points[0, 1]]])
-        hit = ag.inside_obstacles(probe, np.zeros(len(probe))) if kind != WANDER else np.full(len(probe), -1)
-        if np.any(hit >= 0):
+        hit = ag.inside_obstacles(points, np.zeros(len(points))) if kind != WANDER else np.full(len(points), -1)
+        if np.any(hit >= 0):  # (a wander area may hold obstacles: its targets are not checked)
             k = int(np.argmax(hit >= 0))
-            raise ApiError(f"set_goals: {type(goal).__name__} point {np.round(probe[k], 3).tolist()} is inside "
+            raise ApiError(f"set_goals: {type(goal).__name__} point {np.round(points[k], 3).tolist()} is inside "
                            f"obstacle {int(hit[k])}")
         if kind == EACH and len(points) != len(ids):
             raise ApiError(f"Point.at: {len(points)} points for {len(ids)} agents; give one point, or one per agent")

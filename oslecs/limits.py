@@ -81,10 +81,12 @@ def available_memory() -> int:
 def row_bytes(layers: int, joints: int, vertices: int) -> int:
     """Bytes of one character's row in a model table: every column of systems.columns plus its
     entity id."""
-    total = 8
-    for shape, dtype, _ in column_specs(layers, joints, vertices).values():
-        total += int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize
-    return total
+    return 8 + spec_bytes(column_specs(layers, joints, vertices))
+
+
+def spec_bytes(specs: dict) -> int:
+    """Bytes of one row of the columns ``specs`` (name -> (shape, dtype, initial value))."""
+    return sum(int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize for shape, dtype, _ in specs.values())
 
 
 class MemoryBudget:

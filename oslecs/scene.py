@@ -291,22 +291,18 @@ def _gait(scene, i, group, problems) -> None:
     scale = scene.data["models"][name]["scale"]
     idle = ... if spec["idle"] is None else (spec["idle"] or None)
     speeds = None if spec["speeds"] is None else [v / scale for v in spec["speeds"]]
-    key = (name, repr(idle), tuple(spec["cycles"] or ()), tuple(speeds or ()))
-    for j, other in scene.gaits.items():
-        if other.model is model and getattr(other, "_key", key) != key:
-            problems.append(Problem(f"crowd[{i}].agents.gait", f"crowd[{j}] plays another gait with model {name!r}; "
-                                                               "groups of one model share one gait"))
-            return
+    for j, other in scene.gaits.items():  # an earlier group of the model: its gait, if it is the same
         if other.model is model:
-            scene.gaits[i] = other
+            if scene.data["crowd"][j]["agents"]["gait"] != spec:
+                problems.append(Problem(f"crowd[{i}].agents.gait", f"crowd[{j}] plays another gait with model "
+                                                                   f"{name!r}; groups of one model share one gait"))
+            else:
+                scene.gaits[i] = other
             return
     try:
-        gait = locomotion.gait(model, idle=idle, cycles=spec["cycles"], speeds=speeds)
+        scene.gaits[i] = locomotion.gait(model, idle=idle, cycles=spec["cycles"], speeds=speeds)
     except ApiError as e:
         problems.append(Problem(f"crowd[{i}].agents.gait", str(e).removeprefix("gait: ")))
-        return
-    object.__setattr__(gait, "_key", key)
-    scene.gaits[i] = gait
 
 
 def _check_effect_value(kind: str, key: str, value, size: int, option: bool, where: str, problems: list) -> None:

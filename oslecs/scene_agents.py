@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .agents import Circle, Exits, Path, Point, Polygon, Rectangle, Waypoints, Wall, Wander
+from .agents import Circle, Exits, Path, Point, Polygon, Rectangle, Waypoints, Wall, Wander, first_obstacle
 from .placement import positions
 from .random import derive_seed, draw_value
 from .schema import Problem
@@ -89,21 +89,16 @@ def check_agents(data: dict, problems: list) -> None:
     groups = [(gi, g) for gi, g in enumerate(data["crowd"]) if g.get("agents") is not None and g["count"] > 0]
     if not groups:
         return
-    obstacles = [o for o in scene_obstacles(data)]
     area = data["avoidance"]["area"]
     n_scene = len(data["obstacles"])
+    obstacles = scene_obstacles(data)[:n_scene]  # the area's wall aside: outside the area is what matters
 
     def where(k):
         return f"obstacles[{k}]" if k < n_scene else "avoidance.area"
 
     def blocked(p, margin):
         p = np.asarray(p, np.float64).reshape(-1, 2)
-        hit = np.full(len(p), -1)
-        for k, o in enumerate(obstacles):
-            if k >= n_scene:  # the area's wall: outside the area is what matters
-                continue
-            inside = (hit < 0) & o.contains(p, margin)
-            hit[inside] = k
+        hit = first_obstacle(obstacles, p, margin)
         if area is not None:
             out = (p[:, 0] < area[0]) | (p[:, 0] > area[2]) | (p[:, 1] < area[1]) | (p[:, 1] > area[3])
             hit[(hit < 0) & out] = n_scene

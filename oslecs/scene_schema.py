@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from .masks import JointMask
 from .placement import Facing, Placement
 from .props import PROCEDURAL_PROPS
 from .random import Choice, Normal, Pick, Uniform
-from .schema import Problem, Table, boolean, custom, list_of, number, show, string, vector
+from .schema import Key, Problem, Table, boolean, custom, list_of, number, show, string, vector
 from .video import WRITER_EXTENSIONS
 
 PLACEMENTS = ("grid", "random", "disc", "line", "path", "list")
@@ -304,7 +305,22 @@ ATTACHMENT = Table({
        "prop's origin is at the joint and its up axis along the joint's y axis.", array=True)
 
 GOAL_KINDS = ("none", "point", "offset", "waypoints", "path", "wander", "exits")
-_GROUND_POINT = vector(2, sizes=(2, 3))  # [x, z], or [x, y, z] with y left out
+
+
+def ground_point(default=None, **docs) -> Key:
+    """A point on the ground, ``[x, z]``, also accepted as ``[x, y, z]`` (y left out): validated
+    to ``[x, z]``."""
+    key = vector(2, default, sizes=(2, 3), **docs)
+    check = key.check
+
+    def flat(v, path, problems):
+        out = check(v, path, problems)
+        return [out[0], out[-1]] if isinstance(out, list) else out
+
+    return dataclasses.replace(key, check=flat)
+
+
+_GROUND_POINT = ground_point()
 
 
 def _goal_extra(out, path, problems):
@@ -326,12 +342,6 @@ def _goal_extra(out, path, problems):
     then, exits = out.get("then"), out.get("exits")
     if then is not None and exits is not None and len(then) != len(exits):
         problems.append(Problem(f"{path}.then", f"expected one point per exit ({len(exits)}), got {len(then)}"))
-    for key in ("at", "by", "points", "exits", "then"):  # [x, y, z] -> [x, z]
-        v = out.get(key)
-        if key in ("at", "by") and v is not None:
-            out[key] = [v[0], v[-1]]
-        elif v is not None:
-            out[key] = [[p[0], p[-1]] for p in v]
 
 
 GOAL = Table({
@@ -339,9 +349,9 @@ GOAL = Table({
                                "own (offset from where each starts), waypoints in order, along a path, wandering "
                                "in an area, or to the nearest of several exits",
                    choices=GOAL_KINDS),
-    "at": vector(2, None, sizes=(2, 3), doc="the point (point); ground points are [x, z] (or [x, y, z], y unused)",
+    "at": ground_point(doc="the point (point); ground points are [x, z] (or [x, y, z], y unused)",
                  unit="m", example="[12, 0]"),
-    "by": vector(2, None, sizes=(2, 3), doc="each agent's goal is its start moved by this (offset)", unit="m",
+    "by": ground_point(doc="each agent's goal is its start moved by this (offset)", unit="m",
                  example="[18, 0]"),
     "points": list_of(_GROUND_POINT, default=None, doc="waypoints (waypoints) or the polyline followed (path, at "
                                                        "least two)", unit="m", example="[[0, 0], [10, 5], [20, 0]]"),
@@ -512,16 +522,12 @@ def _obstacle_extra(out, path, problems):
     size = out.get("size")
     if size is not None and min(size) <= 0:
         problems.append(Problem(f"{path}.size", f"expected a positive width and depth, got {show(size)}"))
-    if out.get("center") is not None:
-        out["center"] = [out["center"][0], out["center"][-1]]
-    if out.get("points") is not None:
-        out["points"] = [[p[0], p[-1]] for p in out["points"]]
 
 
 OBSTACLE = Table({
     "kind": string(None, doc="shape on the ground", choices=("rectangle", "polygon", "circle", "wall"),
                    required=True),
-    "center": vector(2, None, sizes=(2, 3), doc="centre [x, z] (rectangle, circle)", unit="m"),
+    "center": ground_point(doc="centre [x, z] (rectangle, circle)", unit="m"),
     "size": vector(2, None, doc="width along x and depth along z (rectangle)", unit="m"),
     "angle": number(0.0, doc="turn about +y (rectangle)", unit="degrees"),
     "radius": number(None, doc="radius (circle)", unit="m", positive=True),

@@ -19,7 +19,7 @@ def simulate(scene, seconds: float | None = None) -> dict:
 
     run = build(scene)
     world = run.world
-    if world._agents is None or world.agents.count == 0:
+    if world.agents.count == 0:
         raise ApiError(f"{scene.path}: the scene has no agents (no [crowd.agents] section)")
     fps = scene.output["fps"]
     seconds = scene.output["duration"] if seconds is None else float(seconds)

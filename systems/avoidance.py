@@ -92,7 +92,7 @@ def _bin(pos, vel, radius, x0, z0, cell, nx, nz, cell_of, cell_start, order, spo
         srad[k] = radius[i]
 
 
-def grid_shape(bounds, cell: float, count: int, max_cells: int):
+def grid_shape(bounds, cell: float, max_cells: int):
     """``(x0, z0, cell, nx, nz)`` of a grid over ``bounds`` with cells of at least ``cell`` and at
     most ``max_cells`` cells (cells grow when agents spread far)."""
     x0, z0, x1, z1 = bounds
@@ -438,7 +438,10 @@ class Avoidance:
             self.nbr_d = np.zeros((chunks, lines))
             self.result = np.zeros((chunks, 4))
 
-    def obstacles(self, seg, reach):
+    def obstacles(self, seg, max_speed, radius, obstacle_horizon):
+        """The obstacle grid of ``seg`` for agents of at most ``max_speed`` and ``radius`` looking
+        ``obstacle_horizon`` seconds ahead (rebuilt when any of them changes its reach)."""
+        reach = float(np.max(max_speed)) * obstacle_horizon + float(np.max(radius)) if len(seg) else 0.0
         key = (id(seg), len(seg), round(reach, 6))
         if self._obstacles is None or self._obstacles[0] != key:
             self._obstacles = (key, obstacle_grid(seg, reach, max(reach, 0.5)))
@@ -454,15 +457,14 @@ def avoid(position, velocity, radius, preferred, max_speed, new_velocity, segmen
     n = position.shape[0]
     if n == 0:
         return
-    grid = grid_shape(_bounds(position), neighbour_distance, n, max(4 * n, 1024))
+    grid = grid_shape(_bounds(position), neighbour_distance, max(4 * n, 1024))
     x0, z0, cell, nx, nz = grid
     scratch._scratch(n, nx * nz, max_neighbours)
     s = scratch
     _bin(position, velocity, radius, x0, z0, cell, nx, nz, s.cell_of[:n], s.cell_start, s.order[:n],
          s.spos[:n], s.svel[:n], s.srad[:n])
     _gather(s.order[:n], preferred, max_speed, s.spref[:n], s.smax[:n])
-    reach = float(np.max(max_speed)) * obstacle_horizon + float(np.max(radius)) if len(segments) else 0.0
-    og_start, og_items, ox0, oz0, ocell, onx, onz = scratch.obstacles(segments, reach)
+    og_start, og_items, ox0, oz0, ocell, onx, onz = scratch.obstacles(segments, max_speed, radius, obstacle_horizon)
     _orca(s.order[:n], s.spos[:n], s.svel[:n], s.srad[:n], s.cell_start, x0, z0, cell, nx, nz,
           s.spref[:n], s.smax[:n], segments, og_start, og_items, ox0, oz0, ocell, onx, onz,
           float(neighbour_distance), int(max_neighbours), float(horizon), float(obstacle_horizon), float(dt),

@@ -44,8 +44,7 @@ def move_agents(agents, dt: float) -> None:
     s = ag.settings
     rad = ag.columns["agent_radius"][: ag.count]
     ms = ag.columns["agent_max_speed"][: ag.count]
-    reach = float(np.max(ms)) * s.obstacle_horizon + float(np.max(rad)) if len(ag.segments) else 0.0
-    og_start, og_items, ox0, oz0, ocell, onx, onz = ag.scratch.obstacles(ag.segments, reach)
+    og_start, og_items, ox0, oz0, ocell, onx, onz = ag.scratch.obstacles(ag.segments, ms, rad, s.obstacle_horizon)
     move(*_cols(ag, "agent_position", "agent_velocity", "agent_new_velocity", "agent_radius", "agent_heading",
                 "agent_turn_rate"), ag.segments, og_start, og_items, ox0, oz0, ocell, onx, onz, float(dt))
 

@@ -64,35 +64,19 @@ def _path_target(i, px, pz, start, count, lookahead, lateral, points, cursor, ta
         ex, ez = points[start + s + 1, 0] - ax, points[start + s + 1, 1] - az
         seg = math.sqrt(ex * ex + ez * ez)
         rest = seg * (1.0 - t)
-        if seg > 0.0:
+        if seg > 0.0 and not found:  # the lane's side: the aim's segment, or the last one past the end
             nx, nz = -ez / seg, ex / seg  # left of the direction of travel (x, z): (-ez, ex)
         if not found and rest >= ahead and seg > 0.0:
             u = t + ahead / seg
             tx, tz = ax + u * ex, az + u * ez
             found = True
-            left += rest
-        else:
-            if not found:
-                ahead -= rest
-            left += rest
+        elif not found:
+            ahead -= rest
+        left += rest
         s += 1
         t = 0.0
     if not found:
         tx, tz = points[start + count - 1, 0], points[start + count - 1, 1]
-    # lateral offset: toward the agent's own lane (left of travel); nx, nz: the last segment's when
-    # the aim is past the end, otherwise the aim's segment (recomputed)
-    if found:
-        s, t, ahead = best, best_t, lookahead
-        while s < count - 1:
-            ax, az = points[start + s, 0], points[start + s, 1]
-            ex, ez = points[start + s + 1, 0] - ax, points[start + s + 1, 1] - az
-            seg = math.sqrt(ex * ex + ez * ez)
-            if seg > 0.0 and seg * (1.0 - t) >= ahead:
-                nx, nz = -ez / seg, ex / seg
-                break
-            ahead -= seg * (1.0 - t)
-            s += 1
-            t = 0.0
     target[i, 0] = tx + lateral * nx
     target[i, 1] = tz + lateral * nz
     return left

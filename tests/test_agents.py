@@ -111,7 +111,7 @@ def test_crossing_scene_agents_reach_their_goals_in_time():
     run = build(scene)
     w = run.world
     st = w.agent_state()
-    start, target, speed = st["position"], st["target"], st["speed"]
+    start, speed = st["position"], st["speed"]
     arrived_at = np.full(len(start), np.inf)
     w.step(0.0)
     for f in range(1, 30 * 30):
@@ -124,7 +124,6 @@ def test_crossing_scene_agents_reach_their_goals_in_time():
     straight = (np.linalg.norm(goal - start, axis=1) - 1.0) / speed  # reach 0.5 (default) ... minus a little
     assert np.all(np.isfinite(arrived_at)), np.flatnonzero(np.isinf(arrived_at))
     assert np.max(arrived_at / straight) <= 1.5, np.max(arrived_at / straight)
-    del target
 
 
 def _crosses(p0, p1, a, b):
