@@ -137,13 +137,17 @@ def format_agents(report: dict) -> str:
 
 
 def foot_sliding(model, speeds=(0.8, 1.3, 2.0), *, seconds: float = 6.0, fps: float = 30.0, gait=None,
-                 turn: bool = False, threshold: float = 0.012, window=None) -> dict:
+                 turn: bool = False, threshold: float = 0.012, window=None, plant: bool = False, ground=None,
+                 frames: list | None = None) -> dict:
     """Planted-foot travel per metre walked (cm/m) of one agent of ``model`` (with its measured gait)
-    walking from standstill toward a point at each preferred speed: for each side, the lowest of its
-    foot joints is planted in a frame where it is within 3% of a leg length of its lowest height over
-    the walk, and stays so in the next; its horizontal travel over such frame pairs, summed over both
-    sides, over the distance the agent walked. ``turn``: the point is off to the side, so the agent
-    turns while it walks."""
+    walking from standstill toward a point at each preferred speed and stopping there: for each
+    side, the lowest of its foot joints is planted in a frame where it is within ``threshold`` leg
+    lengths of its lowest height over the walk, and stays so in the next; its horizontal travel
+    over such frame pairs, summed over both sides, over the distance the agent walked. ``turn``:
+    the point is off to the side, so the agent turns while it walks. ``window``: (start, stop)
+    seconds measured (default: all). ``plant``: the feet are planted (:meth:`oslecs.World.plant_feet`).
+    ``ground``: a height field walked over (heights are then taken over the ground under each
+    joint). ``frames``: a list that receives each speed's ``(F, joints, 3)`` foot positions."""
     from oslecs import locomotion
     from oslecs.agents import Point
     from oslecs.profile import model_profile
@@ -162,8 +166,11 @@ def foot_sliding(model, speeds=(0.8, 1.3, 2.0), *, seconds: float = 6.0, fps: fl
     out = {}
     for s in speeds:
         world = World(layers=3)
+        world.set_ground(ground)
         ids = world.spawn(model, 1)
         world.add_agents(ids, speed=s, gait=gait)
+        if plant:
+            world.plant_feet(ids)
         world.set_goals(ids, Point((s * seconds * 0.5, s * seconds) if turn else (0.0, s * seconds)))
         feet, walked = [], 0.0
         last = world.agent_state()["position"][0]
@@ -175,13 +182,16 @@ def foot_sliding(model, speeds=(0.8, 1.3, 2.0), *, seconds: float = 6.0, fps: fl
             walked += float(np.linalg.norm(p - last))
             last = p
         feet = np.asarray(feet)  # (F, joints, 3), world: y up
+        if frames is not None:
+            frames.append(feet)
         slide, k = 0.0, 0
         for joints in sides:
             fj = feet[:, k: k + len(joints)]
             k += len(joints)
-            low = np.argmin(fj[..., 1], axis=1)
+            hj = fj[..., 1] if ground is None else fj[..., 1] - ground.height(fj[..., 0], fj[..., 2])
+            low = np.argmin(hj, axis=1)
             pos = fj[np.arange(len(fj)), low]
-            h = pos[:, 1]
+            h = hj[np.arange(len(fj)), low]
             planted = h <= h.min() + threshold * leg
             if window is not None:
                 planted[: int(window[0] * fps)] = False

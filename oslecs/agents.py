@@ -318,6 +318,7 @@ class Agents:
         self.segments = np.zeros((0, 5))
         self.settings = AvoidanceSettings()
         self.scratch = Avoidance()
+        self.ground = None  # the world's ground (oslecs.ground.HeightField); None: flat
         self.row_of = np.zeros(0, np.int64)  # entity id -> agent row (-1: none)
         self.version = 0  # changes whenever rows are added or removed
         self._drive_groups = None  # (version, world version, [(slot, agent rows, table rows)])
@@ -369,6 +370,7 @@ class AgentControl:
     def agents(self) -> Agents:
         if self._agents is None:
             self._agents = Agents(self.memory)
+            self._agents.ground = self._ground
         return self._agents
 
     def add_agents(self, ids: ArrayLike, *, radius: ArrayLike = 0.3, speed: ArrayLike = 1.3,
@@ -454,7 +456,8 @@ class AgentControl:
         cols["agent_turn_rate"][start:stop] = np.radians(turn)
         cols["agent_key"][start:stop] = ids
         cols["agent_base"][start:stop] = base
-        cols["agent_height"][start:stop] = place[:, 1, 3]
+        cols["agent_height"][start:stop] = place[:, 1, 3] - (0.0 if ag.ground is None else
+                                                              ag.ground.height(pos[:, 0], pos[:, 1]))
         cols["agent_target"][start:stop] = pos
         ag.count = stop
         if len(ag.row_of) < self._entities.next_id:

@@ -77,7 +77,13 @@ class Run:
             if not len(ids):
                 continue
             speed = world.layer_state(ids, 0)["speed"]
-            world.move(ids, g.direction[alive] * (g.velocity[alive] * speed * dt)[:, None])
+            step = g.direction[alive] * (g.velocity[alive] * speed * dt)[:, None]
+            ground = world.ground
+            if ground is not None:  # over a height field they walk up and down it
+                at = world.placements(g.model)[world.rows(ids), :3, 3].astype(np.float64)
+                step[:, 1] = (ground.height(at[:, 0] + step[:, 0], at[:, 2] + step[:, 2]) -
+                              ground.height(at[:, 0], at[:, 2]))
+            world.move(ids, step)
 
     def fire_actions(self, now: float) -> None:
         """Start every action whose time has come (they start between frames)."""
@@ -147,6 +153,38 @@ def _obstacles(run: Run) -> None:
         run.tints[model] = (ids, np.asarray([rgb[:3]], np.float64))
 
 
+def _ground(run: Run) -> None:
+    """The scene's height field into the world, drawn as a static prop."""
+    from .props import prop_from_mesh
+
+    ground = run.scene.ground
+    run.world.set_ground(ground)
+    spec = run.scene.data["ground"]
+    if ground is not None and spec["enabled"]:
+        model = prop_from_mesh(ground.mesh(subdivide=2), name="ground")
+        ids = run.world.spawn(model, 1)
+        run.tints[model] = (ids, np.asarray([spec["color"][:3]], np.float64))
+
+
+def _plant_feet(run: Run, g: dict, model, ids: np.ndarray) -> None:
+    """``[crowd.feet]``: plant the group's feet (by "auto": agents with a gait, or over a height field,
+    where the model's legs are found)."""
+    from .feet import leg_chains
+
+    feet = g["feet"]
+    plant = feet["plant"]
+    if plant == "auto":
+        moving = g["agents"] is not None and getattr(run.world.table(model), "gait", None) is not None
+        plant = moving or run.scene.ground is not None
+        if plant and not feet["legs"]:
+            try:
+                leg_chains(model)
+            except ApiError:
+                plant = False  # not a humanoid's legs: "auto" leaves them be
+    if plant:
+        run.world.plant_feet(ids, lock=feet["lock"], tilt=feet["tilt"], pelvis=feet["pelvis"], legs=feet["legs"])
+
+
 def _make_agents(run: Run, gi: int, g: dict, ids: np.ndarray, seed: int, keys: np.ndarray) -> None:
     from .scene_agents import agent_radii, goal_of, goal_seed
 
@@ -178,6 +216,7 @@ def build(scene: Scene, effect_kinds=None, *, max_memory: int | None = None) -> 
     groups, events, all_pos = [], [], []
     tints = {}
     run = Run(scene, world, groups, events, tints)
+    _ground(run)
     agents = any(g["agents"] is not None for g in data["crowd"])
     if agents:
         _obstacles(run)
@@ -190,6 +229,8 @@ def build(scene: Scene, effect_kinds=None, *, max_memory: int | None = None) -> 
         pos = positions(g["placement"], n, seed, keys)
         head = headings(g["facing"], g["placement"], pos, seed, keys)
         place = placement_matrices(pos, head, mspec["scale"], mspec["up"])
+        if scene.ground is not None:  # standing on the height field
+            place[:, 1, 3] += scene.ground.height(place[:, 0, 3], place[:, 2, 3])
         all_pos.append(pos)
         if isinstance(g["clip"], Pick):
             clips = g["clip"].draw(seed, "clip", keys)
@@ -248,6 +289,7 @@ def build(scene: Scene, effect_kinds=None, *, max_memory: int | None = None) -> 
         groups.append(Group(model, ids, g, seed, velocity if np.any(velocity != 0) else None, direction))
         if g["agents"] is not None:
             _make_agents(run, gi, g, ids, seed, keys)
+        _plant_feet(run, g, model, ids)
         _attach_props(run, gi, g, ids, seed, keys)
     events.sort(key=lambda e: e[0])
     pos = np.concatenate(all_pos) if all_pos else np.zeros((0, 3))
@@ -447,9 +489,10 @@ def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tup
                   run.world.count(), len(run.world.models), build_ms, rng.start, rng.stop - 1, width, height, path)
         timings = {"animation": [], "rendering": [], "encoding": []}
         bar = None
-        with Renderer(width, height, background=tuple(o["background"][:3]), ground=ground["enabled"],
+        terrain = scene.ground is not None  # drawn as a prop (build); contact discs would lie flat at y = 0
+        with Renderer(width, height, background=tuple(o["background"][:3]), ground=ground["enabled"] and not terrain,
                       ground_color=tuple(ground["color"][:3]), ground_size=ground["size"] or None,
-                      shadows=ground["shadows"]) as renderer:
+                      shadows="none" if terrain else ground["shadows"]) as renderer:
             for model, (ids, rgb) in run.tints.items():
                 renderer.set_tint(model, ids, rgb)
             with open_writer(path, fps=fps, size=(width, height)) as writer:

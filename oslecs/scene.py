@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FormatError, OslecsError, did_you_mean
+from .errors import ApiError, FormatError, OslecsError, did_you_mean
 from .limits import MAX_MAGNITUDE
 from .props import PROCEDURAL_PROPS
 from .random import Pick
@@ -50,6 +50,7 @@ class Scene:
     warnings: list = field(default_factory=list)  # Problems that do not stop the run (implausible retargets)
     agent_models: dict = field(default_factory=dict)  # name -> the model made in place, for agent groups
     gaits: dict = field(default_factory=dict)  # crowd group index -> oslecs.locomotion.Gait (agent groups)
+    ground: object = None  # oslecs.ground.HeightField from [ground] heights / heights_file, or None (flat)
 
     @property
     def crowd(self) -> list:
@@ -271,11 +272,45 @@ def _resolve(scene: Scene, problems: list, assets, load_models: bool) -> None:
             scene.models[name] = model
     for k, plugin in enumerate(data["scene"]["effects"]):
         _load_effect_plugin(scene, plugin, f"scene.effects[{k}]", problems)
+    _ground(scene, problems)
     if not problems and load_models:
         for i, group in enumerate(data["crowd"]):
             _check_group(scene, i, group, problems)
             if group["agents"] is not None and not problems:
                 _gait(scene, i, group, problems)
+
+
+def _ground(scene, problems) -> None:
+    """``[ground]`` heights or heights_file as ``scene.ground`` (a HeightField; None: flat)."""
+    from .ground import HeightField
+
+    spec = scene.data["ground"]
+    heights, where = spec["heights"], "ground.heights"
+    if spec["heights_file"] is not None:
+        where = "ground.heights_file"
+        path = Path(spec["heights_file"])
+        path = path if path.is_absolute() else scene.path.parent / path
+        try:
+            if path.suffix.lower() == ".npy":
+                heights = np.load(path, allow_pickle=False)
+            else:
+                heights = np.loadtxt(path, delimiter="," if path.suffix.lower() == ".csv" else None, ndmin=2)
+        except FileNotFoundError:
+            problems.append(Problem(where, f"no such file: {path}"))
+            return
+        except (OSError, ValueError) as e:
+            problems.append(Problem(where, f"cannot read a grid of heights from {path}: {e}"))
+            return
+    if heights is None:
+        return
+    h = np.asarray(heights, np.float64) if np.size(heights) else np.zeros((0, 0))
+    origin = spec["origin"]
+    if origin is None and h.ndim == 2:
+        origin = [-(h.shape[1] - 1) * spec["spacing"] / 2, -(h.shape[0] - 1) * spec["spacing"] / 2]
+    try:
+        scene.ground = HeightField(h, origin=origin or (0.0, 0.0), spacing=spec["spacing"])
+    except ApiError as e:
+        problems.append(Problem(where, str(e)))
 
 
 def _gait(scene, i, group, problems) -> None:
@@ -509,6 +544,20 @@ def _check_group(scene, i, group, problems):
             check_joint(j, f"{where}.joints")
         if effect["subtree"] is not None:
             check_joint(effect["subtree"], f"{where}.subtree")
+    feet = group["feet"]
+    for k, leg in enumerate(feet["legs"] or []):
+        if len(leg) not in (3, 4):
+            problems.append(Problem(f"{base}.feet.legs[{k}]", f"expected [upper, lower, foot] or with the toe, "
+                                                              f"got {len(leg)} names"))
+        for name in leg:
+            check_joint(name, f"{base}.feet.legs[{k}]")
+    if feet["plant"] is True and not feet["legs"]:
+        from .feet import leg_chains
+
+        try:
+            leg_chains(model)
+        except ApiError as e:
+            problems.append(Problem(f"{base}.feet.plant", f"{e}; or give feet.legs"))
     for k, att in enumerate(group["attachments"]):
         where = f"{base}.attachments[{k}]"
         check_joint(att["joint"], f"{where}.joint")

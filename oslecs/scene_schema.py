@@ -407,6 +407,69 @@ AGENTS = Table({
        "at the placement, facing the `facing` direction.", default=None, extra=_agents_extra)
 
 
+def _grid(value, path, problems):
+    """A 2-D grid of numbers, rows of equal length, at least 2 x 2."""
+    if not (isinstance(value, list) and len(value) >= 2 and all(isinstance(r, list) for r in value)):
+        problems.append(Problem(path, f"expected at least two rows of heights ([[h, h, ...], [h, h, ...]]), "
+                                      f"got {show(value)}"))
+        return None
+    width = len(value[0])
+    for i, row in enumerate(value):
+        if len(row) != width or width < 2:
+            problems.append(Problem(f"{path}[{i}]", f"expected {max(width, 2)} heights like row 0 (at least 2), "
+                                                    f"got {len(row)}"))
+            return None
+        for k, h in enumerate(row):
+            if not _is_number(h):
+                problems.append(Problem(f"{path}[{i}][{k}]", f"expected a height in metres, got {show(h)}"))
+                return None
+    return [[float(h) for h in row] for row in value]
+
+
+def _ground_extra(out, path, problems):
+    if out.get("heights") is not None and out.get("heights_file") is not None:
+        problems.append(Problem(f"{path}.heights_file", "give heights or heights_file, not both"))
+
+
+GROUND = Table({
+    "enabled": boolean(True, doc="draw the ground: a plane at y = 0, or the height field's surface"),
+    "color": color([0.55, 0.57, 0.55], doc="ground colour"),
+    "size": number(0.0, doc="side of the square ground plane (0: fits the crowd; a height field is drawn over "
+                            "its grid)", unit="m", low=0),
+    "shadows": string("contact", doc="contact darkening under characters, or none (none over a height field)",
+                      choices=("contact", "none")),
+    "heights": custom("grid of numbers", _grid, None, doc="a height field: heights in metres, rows along +z, "
+                      "columns along +x, `spacing` apart (bilinear between, the edges extend flat). Agents stand "
+                      "on it and the feet of every group follow it", unit="m",
+                      example="[[0, 0, 0], [0, 0.3, 0.1], [0, 0.2, 0.4]]"),
+    "heights_file": string(None, doc="the height field from a file instead: a 2-D .npy array, or a .csv / "
+                                     ".txt grid of numbers (rows along +z), relative to the scene file"),
+    "origin": ground_point(None, doc="[x, z] of the field's first sample (default: the grid centred on the "
+                                     "origin)", unit="m"),
+    "spacing": number(1.0, doc="distance between neighbouring height samples", unit="m", positive=True),
+}, doc="The ground: a plane at y = 0, or a height field.", extra=_ground_extra)
+
+def _plant_choice(value, path, problems):
+    if isinstance(value, bool) or value == "auto":
+        return value
+    problems.append(Problem(path, f'expected true, false or "auto", got {show(value)}'))
+    return "auto"
+
+
+FEET = Table({
+    "plant": custom('true, false or "auto"', _plant_choice, "auto",
+                    doc='plant the feet: locked where they touch down (no sliding), on the ground\'s height field, '
+                        'by two-bone IK on the legs (oslecs.World.plant_feet). "auto": for agents with a gait, '
+                        'and for every group of a humanoid model over a height field'),
+    "lock": boolean(True, doc="hold a planted foot where it touched down until it lifts"),
+    "tilt": number(1.0, doc="how far a planted foot turns from level towards the ground's slope", low=0, high=1),
+    "pelvis": boolean(True, doc="lower the hips so that the lower foot reaches the ground"),
+    "legs": list_of(list_of(string()), default=None, doc="joint names per leg, [upper, lower, foot] or with the "
+                    "toe (default: the humanoid legs found in the skeleton)",
+                    example='[["LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase"], ...]'),
+}, doc="Feet that grip the ground.")
+
+
 def _crowd_extra(out, path, problems):
     place, count = out.get("placement"), out.get("count")
     capacity = place.capacity() if isinstance(place, Placement) else None
@@ -441,6 +504,7 @@ CROWD = Table({
     "effects": EFFECT,
     "attachments": ATTACHMENT,
     "agents": AGENTS,
+    "feet": FEET,
 }, doc="A group of characters of one model.", array=True, required=True, extra=_crowd_extra)
 
 def _joint_pairs(value, path, problems):
@@ -502,12 +566,6 @@ LIGHT = Table({
     "intensity": number(3.0, doc="intensity (pyrender units)", low=0),
 }, doc="Lights; without any, a key light and a fill light are used.", array=True)
 
-GROUND = Table({
-    "enabled": boolean(True, doc="draw a ground plane at y = 0"),
-    "color": color([0.55, 0.57, 0.55], doc="ground colour"),
-    "size": number(0.0, doc="side of the square ground (0: fits the crowd)", unit="m", low=0),
-    "shadows": string("contact", doc="contact darkening under characters, or none", choices=("contact", "none")),
-}, doc="The ground plane.")
 
 def _obstacle_extra(out, path, problems):
     need = {"rectangle": ["center", "size"], "polygon": ["points"], "circle": ["center", "radius"],

@@ -48,6 +48,8 @@ class Table:
         self.columns = Columns()
         self.entity = np.zeros(0, np.int64)
         self.effects = []  # effect groups (oslecs.effects.EffectGroup), applied in this order
+        self.feet = None  # the feet group (oslecs.feet.FeetGroup), run by systems.feet
+        self.ground = None  # the world's ground (oslecs.ground.HeightField); None: flat
         self.time = 0.0  # world time in seconds, as of the last step
         self.reduced_rate = False  # some row may have update_every > 1 (systems.update_rate)
         self.frame = 0  # frames scheduled so far (systems.update_rate)
@@ -145,6 +147,7 @@ class TableView:
     def __init__(self, runtime, columns, count, time):
         self.runtime, self.columns, self.count, self.time = runtime, columns, count, time
         self.effects = ()
+        self.feet = self.ground = None
         self.reduced_rate = self.pose_sharing = False
         self.frame = 0
         self.due = self.shared = self.skin_due = None

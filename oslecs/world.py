@@ -16,6 +16,7 @@ from .agents import AgentControl
 from .attachments import AttachmentControl
 from .entities import Entities
 from .errors import ApiError
+from .feet import FeetControl
 from .layers import LayerControl, per_instance
 from .limits import MAX_LAYERS, MemoryBudget
 from .model import Model
@@ -25,7 +26,7 @@ if TYPE_CHECKING:
     from .effects import EffectGroup, EffectKind
 
 
-class World(LayerControl, AttachmentControl, AgentControl):
+class World(LayerControl, AttachmentControl, AgentControl, FeetControl):
     """Characters of any number of models, animated together by the frame's systems.
 
     >>> world = World()
@@ -53,6 +54,7 @@ class World(LayerControl, AttachmentControl, AgentControl):
         self._effect_kinds = None  # name -> EffectKind, the built-in ones first (created on first use)
         self._attachments = {}  # (id(parent model), id(prop model)) -> AttachmentGroup
         self._agents = None  # the agents table (oslecs.agents.Agents), made on first use
+        self._ground = None  # the ground (oslecs.ground.HeightField); None: flat at y = 0
         self._structure = 0  # changes with every spawn and despawn (rows of agents' characters may move)
         self.time = 0.0
         #: The stages :meth:`step` runs over each table, in order (:data:`systems.schedule.FRAME`;
@@ -71,6 +73,7 @@ class World(LayerControl, AttachmentControl, AgentControl):
         t = self._tables.get(id(model))
         if t is None:
             t = Table(model, self._layers, self.memory)
+            t.ground = self._ground
             self._tables[id(model)] = t
             self._table_list.append(t)
         return t
@@ -179,6 +182,7 @@ class World(LayerControl, AttachmentControl, AgentControl):
             for group in self._table_list[slot].effects:
                 group.keep(reg.alive(group.entities))
                 group.rows = reg.row[group.entities]
+            self._update_feet(slot)
         self._prune_attachments()
 
     # -- the frame ---------------------------------------------------------------------------

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from oslecs.ground import ground_arrays
+
 from .avoidance import avoid
 from .gait import drive
 from .steering import move, steer
@@ -56,6 +58,7 @@ _NO_SPEEDS = np.zeros(0, np.float64)
 def drive_characters(agents, dt: float) -> None:
     ag = agents
     c = ag.columns
+    h, x0, z0, inv = ground_arrays(ag.ground)
     for table, arows, trows in ag.groups:
         gait = getattr(table, "gait", None)
         if gait is not None and table.columns["layer_clip"].shape[1] <= int(np.max(gait.layers)):
@@ -66,4 +69,4 @@ def drive_characters(agents, dt: float) -> None:
         drive(arows, trows, c["agent_velocity"], c["agent_position"], c["agent_heading"], c["agent_gait_speed"],
               c["agent_base"], c["agent_height"], tc["placement"], tc["layer_weight"], tc["layer_speed"],
               layers, speeds, durations, idle, gait.min_rate if gait else 1.0, gait.max_rate if gait else 1.0,
-              float(dt))
+              float(dt), h, x0, z0, inv)

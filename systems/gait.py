@@ -20,6 +20,8 @@ import math
 
 from numba import njit, prange
 
+from oslecs.ground import height_at
+
 from ._quat import JIT
 
 #: The gait speed follows the agent's speed with this time constant (s): a step of speed does not
@@ -69,9 +71,10 @@ def _gait_row(r, s, layers, speeds, durations, idle, min_rate, max_rate, weight,
 
 @njit(parallel=True, **JIT)
 def drive(agent_rows, table_rows, velocity, position, heading, gait_speed, base, height, placement,
-          layer_weight, layer_speed, layers, speeds, durations, idle, min_rate, max_rate, dt):
+          layer_weight, layer_speed, layers, speeds, durations, idle, min_rate, max_rate, dt, gh, x0, z0, inv):
     """Write the placements (and, with ``layers``, the gait layers) of the characters at
-    ``table_rows`` from their agents at ``agent_rows``."""
+    ``table_rows`` from their agents at ``agent_rows``; each stands ``height`` over the ground
+    ``(gh, x0, z0, inv)`` (:mod:`oslecs.ground`)."""
     smooth = min(1.0, dt / SPEED_SMOOTHING_S) if dt > 0.0 else 1.0
     for q in prange(agent_rows.shape[0]):
         a = agent_rows[q]
@@ -84,7 +87,7 @@ def drive(agent_rows, table_rows, velocity, position, heading, gait_speed, base,
             placement[r, 1, col] = b1
             placement[r, 2, col] = -s * b0 + c * b2
         placement[r, 0, 3] = position[a, 0]
-        placement[r, 1, 3] = height[a]
+        placement[r, 1, 3] = height[a] + height_at(gh, x0, z0, inv, position[a, 0], position[a, 1])
         placement[r, 2, 3] = position[a, 1]
         v = math.sqrt(velocity[a, 0] ** 2 + velocity[a, 1] ** 2)
         g = gait_speed[a] + (v - gait_speed[a]) * smooth

@@ -11,6 +11,7 @@ from .clock import advance_clocks
 from .columns import agent_column_specs, column_specs
 from .crowd import avoid_agents, drive_characters, move_agents, steer_agents
 from .effects import apply_post_effects, apply_pre_effects
+from .feet import plant_feet
 from .local_to_model import local_to_model
 from .pose_sharing import copy_shared_poses, share_poses
 from .sampling import sample_clips
@@ -20,12 +21,14 @@ from .update_rate import move_held_poses, schedule_updates
 _LOCAL = ("local_translation", "local_rotation", "local_scale")
 _SAMPLED = ("layer_translation", "layer_rotation", "layer_scale")
 
-#: A table's state besides its columns, by name: what it is and who sets it. The first six are
+#: A table's state besides its columns, by name: what it is and who sets it. The first eight are
 #: set between frames (by the World or a stage of the previous frame); the others within a frame.
 TABLE_STATE = {
     "time": "world time of this frame, seconds (World.step)",
     "entity": "entity id of each row (World.spawn, World.despawn)",
     "effects": "effect groups, applied in this order (World.add_effect)",
+    "feet": "the feet group: characters, legs and lock state (World.plant_feet)",
+    "ground": "the world's ground, a height field or None (World.set_ground)",
     "reduced_rate": "some row has update_every > 1 (World.set_update_rate)",
     "pose_sharing": "some row has share_step > 0 (World.set_pose_sharing)",
     "frame": "frames scheduled so far (schedule_updates)",
@@ -33,7 +36,7 @@ TABLE_STATE = {
     "skin_due": "held rows moved this frame, skinned too: None or (count, rows) (move_held_poses)",
     "shared": "this frame's shared poses: None or (count, pose rows, followers, leaders) (share_poses)",
 }
-BETWEEN_FRAMES = ("time", "entity", "effects", "reduced_rate", "pose_sharing", "frame")
+BETWEEN_FRAMES = ("time", "entity", "effects", "feet", "ground", "reduced_rate", "pose_sharing", "frame")
 
 
 @dataclass(frozen=True)
@@ -82,6 +85,9 @@ FRAME = (
           writes=_LOCAL, state_reads=("effects", "time", "due"), rows="due rows of each effect group"),
     Stage("local_to_model", local_to_model, "FK", reads=_LOCAL + ("placement",),
           writes=("placement_posed", "world_matrices"), state_reads=("due",), rows="due rows", repose=True),
+    Stage("plant_feet", plant_feet, "feet", reads=_LOCAL + ("placement", "world_matrices", "update_due"),
+          writes=("world_matrices",), state_reads=("feet", "ground", "time", "due"),
+          rows="due rows of the feet group (legs locked, on the ground, by two-bone IK)", repose=True),
     Stage("apply_post_effects", apply_post_effects, "post",
           reads=("layer_clip", "layer_sample_time") + _LOCAL + ("world_matrices",), writes=("world_matrices",),
           state_reads=("effects", "time", "due"), rows="due rows of each effect group", repose=True),

@@ -10,6 +10,7 @@ from numba import njit
 
 from oslecs import World
 from oslecs.effects import EffectKind
+from oslecs.ground import HeightField
 from systems.schedule import BETWEEN_FRAMES, FRAME, REPOSE, TABLE_STATE, check
 from tests.synth import random_model
 
@@ -62,6 +63,8 @@ def _world(rates: bool, sharing: bool):
     world.add_effect(ids, "grow", joints=["j2"])
     world.add_effect(ids, "look_at", joints=["j3"], target=[0.0, 1.0, 3.0])
     world.play(ids[:4], "c1", fade_in=0.05, fade_out=0.05)  # fades that start and end
+    world.set_ground(HeightField([[0.0, 0.2], [0.1, 0.4]], origin=(-1.0, -1.0), spacing=2.0))  # feet follow it
+    world.plant_feet(ids, legs=[["j4", "j5", "j8"], ["j1", "j2", "j3"]])
     if rates:
         world.set_update_rate(ids, [1, 2, 3] * 4)
     if sharing:
