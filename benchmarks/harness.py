@@ -37,6 +37,7 @@ from systems.schedule import FRAME
 
 from .machine import _cpu_times, _fill, _fill_streaming, _load, machine, steal_fraction, stream
 from .agents import AGENT_SIZES, bench_agents, format_agents
+from .feet import FEET_SIZES, bench_feet, format_feet
 from .propagation import PROPAGATION_JOINTS, bench_propagation, format_propagation
 from .reference import NaivePipeline, skin_before
 from .report import _target, markdown
@@ -81,6 +82,10 @@ def add_arguments(p) -> None:
                         "through pyrvo when it is installed; --sizes are agent counts (default: "
                         f"{' '.join(map(str, AGENT_SIZES))})")
     p.add_argument("--no-rvo2", action="store_true", help="with --agents: do not run RVO2")
+    p.add_argument("--feet", action="store_true",
+                   help="instead: planted feet: foot sliding over whole walks (straight, turning, over hills) "
+                        "with and without World.plant_feet, and the plant_feet stage's cost; --sizes are character "
+                        f"counts (default: {' '.join(map(str, FEET_SIZES))})")
     p.add_argument("--characters", type=int, default=1000,
                    help="characters, each with one post-effect, for --propagation (default: %(default)s)")
     p.add_argument("--joints", nargs="+", type=int, default=list(PROPAGATION_JOINTS), metavar="J",
@@ -493,6 +498,15 @@ def run_from_args(args) -> int:
                               seed=args.seed, rvo2=not args.no_rvo2)
         print(format_agents(report))
         _write(report, Path(args.out or "benchmarks/results/agents.json"))
+        return 0
+    if getattr(args, "feet", False):
+        sizes = args.sizes or ([200] if args.quick else list(FEET_SIZES))
+        frames = args.frames if args.frames is not None else (3 if args.quick else 30)
+        _check_counts(sizes=(min(sizes), 1), frames=(frames, 1), warmup=(args.warmup or 0, 0))
+        report = bench_feet(sizes, frames=frames, warmup=10 if args.warmup is None else args.warmup,
+                            seconds=4.0 if args.quick else 12.0)
+        print(format_feet(report))
+        _write(report, Path(args.out or "benchmarks/results/feet.json"))
         return 0
     if getattr(args, "propagation", False):
         frames = 60 if args.frames is None else args.frames

@@ -21,7 +21,7 @@ from .ground import HeightField
 __all__ = ["FeetControl", "FeetGroup", "leg_chains"]
 
 _STATE = (("lock", 4, np.float64, 0.0), ("weight", 0, np.float64, 0.0), ("state", 0, np.int8, 0),
-          ("target", 3, np.float64, 0.0), ("prev", 3, np.float64, 0.0))
+          ("target", 5, np.float64, 0.0), ("prev", 3, np.float64, 0.0))
 
 
 @dataclass
@@ -39,9 +39,10 @@ class FeetGroup:
     hips_below : (H,) int32, the hips and every joint below (lowered with the pelvis); empty: none
     below : (B,) int32, joints below the legs' joints that are not theirs (recomputed after the IK)
     settings : (m, 3) float64, per character: lock (0/1), tilt (0..1), pelvis (0/1)
-    lock (m, L, 4), weight (m, L), state (m, L) int8, target (m, L, 3), prev (m, L, 3), last (m,),
+    lock (m, L, 4), weight (m, L), state (m, L) int8, target (m, L, 5), prev (m, L, 3), last (m,),
     pelvis (m,) : the stage's state: the ankle's and the toe's lock points (x, z), the lock's
-        weight, free / locked / releasing / stepping (:mod:`systems.feet`), the ankle's target,
+        weight, free / locked / releasing / stepping (:mod:`systems.feet`), the ankle's target (x, y, z)
+        and where the ground's slope for the foot's tilt is taken (x, z),
         the last animated pivot (ankle or toe), the time of the last update (NaN before the
         first), the hips' offset
     """

@@ -52,8 +52,10 @@ CONTACT_SPEED = 0.5
 #: rising faster than this many leg lengths per second.
 LIFT_HEIGHT = 0.2
 LIFT_SPEED = 0.2
-#: A locked foot whose animated position is this many leg lengths away is released.
+#: A locked foot whose animated position is this many leg lengths away, or that would stretch the
+#: leg beyond this share of its length (hip to ankle), steps (see :data:`STEP_S`).
 MAX_DRIFT = 0.35
+MAX_REACH = 1.0
 #: A foot whose ankle or toe would be lower over the ground than its planted height by more than
 #: this many leg lengths (a blend that dips a toe, a slope under the toe) is raised to it.
 FLOOR_TOLERANCE = 0.01
@@ -100,6 +102,16 @@ def _tilt(h, x0, z0, inv, x, z, f):
     return _between(0.0, 1.0, 0.0, f * nx, 1.0 - f + f * ny, f * nz)
 
 
+@njit(**JIT)
+def _overstretched(pose, u, ax, ay, az, lx, lz, pelvis, leg, h, x0, z0, inv, root):
+    """Whether the ankle held at (lx, lz) (at the animated height over the ground there) is beyond
+    :data:`MAX_REACH` of the leg from the hip (lowered by ``pelvis``), and farther than animated."""
+    hx, hy, hz = float(pose[u, 0, 3]), float(pose[u, 1, 3]) + pelvis, float(pose[u, 2, 3])
+    ly = ay + height_at(h, x0, z0, inv, lx, lz) - root
+    held = math.sqrt((lx - hx) ** 2 + (ly - hy) ** 2 + (lz - hz) ** 2)
+    return held > MAX_REACH * leg and held > math.sqrt((ax - hx) ** 2 + (ay - hy) ** 2 + (az - hz) ** 2)
+
+
 @njit(parallel=True, **JIT)
 def _plant(members, rows, legs, bend, sole, length, hips_below, below, settings, lock, weight, state, target, prev,
            last, pelvis, time, h, x0, z0, inv, parents, placement, lt, lr, ls, model):
@@ -125,6 +137,7 @@ def _plant_one(g, rows, legs, bend, sole, length, hips_below, below, settings, l
     use_lock, tilt, use_pelvis = settings[g, 0] > 0.5, settings[g, 1], settings[g, 2] > 0.5
     drop = 0.0
     moved = False
+    changed = 0  # bit k: leg k's target is not its animated ankle
     for k in range(n_legs):
         e, t = legs[k, 2], legs[k, 3]
         ax, ay, az = float(pose[e, 0, 3]), float(pose[e, 1, 3]), float(pose[e, 2, 3])
@@ -151,7 +164,9 @@ def _plant_one(g, rows, legs, bend, sole, length, hips_below, below, settings, l
             ox, oz = (lock[g, k, 2], lock[g, k, 3]) if on_toe else (lock[g, k, 0], lock[g, k, 1])
             if not low or lifting:
                 s = RELEASING
-            elif math.hypot(px - ox, pz - oz) > MAX_DRIFT * leg:
+            elif math.hypot(px - ox, pz - oz) > MAX_DRIFT * leg or _overstretched(
+                    pose, legs[k, 0], ax, ay, az, lock[g, k, 2] + ax - tx if on_toe else lock[g, k, 0],
+                    lock[g, k, 3] + az - tz if on_toe else lock[g, k, 1], pelvis[g], leg, h, x0, z0, inv, root):
                 s = STEPPING
         elif s == FREE and slow:
             lock[g, k, 0], lock[g, k, 1], lock[g, k, 2], lock[g, k, 3] = ax, az, tx, tz
@@ -161,32 +176,40 @@ def _plant_one(g, rows, legs, bend, sole, length, hips_below, below, settings, l
             if w <= 0.0 or not use_lock:
                 s, w = FREE, 0.0
         state[g, k], weight[g, k] = s, w
+        # the toe's offset from the ankle, as the foot will be drawn (tilted by the ground at the foot)
+        ox, oy, oz = tx - ax, ty - ay, tz - az
+        nx, nz = (lock[g, k, 0], lock[g, k, 1]) if s == LOCKED else (ax, az)  # where the slope is taken
+        target[g, k, 3], target[g, k, 4] = nx, nz
+        r = _tilt(h, x0, z0, inv, nx, nz, tilt * w)
+        ox, oy, oz = r[0] * ox + r[1] * oy + r[2] * oz, r[3] * ox + r[4] * oy + r[5] * oz, \
+            r[6] * ox + r[7] * oy + r[8] * oz
         if s == LOCKED:  # the foot turns about its pivot: the other lock follows
             if on_toe:
-                lock[g, k, 0], lock[g, k, 1] = lock[g, k, 2] + ax - tx, lock[g, k, 3] + az - tz
+                lock[g, k, 0], lock[g, k, 1] = lock[g, k, 2] - ox, lock[g, k, 3] - oz
             else:
-                lock[g, k, 2], lock[g, k, 3] = lock[g, k, 0] + tx - ax, lock[g, k, 1] + tz - az
+                lock[g, k, 2], lock[g, k, 3] = lock[g, k, 0] + ox, lock[g, k, 1] + oz
         e_w = w * w * (3.0 - 2.0 * w)  # eased: a release starts and ends at rest
-        gx, gz = ax + e_w * (lock[g, k, 0] - ax), az + e_w * (lock[g, k, 1] - az)
+        if on_toe:  # the pivot goes from its lock to the animated one, the ankle turned about it
+            gx, gz = tx + e_w * (lock[g, k, 2] - tx) - ox, tz + e_w * (lock[g, k, 3] - tz) - oz
+        else:
+            gx, gz = ax + e_w * (lock[g, k, 0] - ax), az + e_w * (lock[g, k, 1] - az)
         rise = height_at(h, x0, z0, inv, gx, gz) - root
         lift = STEP_HEIGHT * leg * math.sin(math.pi * w) if s == STEPPING else 0.0
         gy = ay + rise + lift
         # neither the ankle nor the toe (as the foot is tilted) below its planted height over the ground
         under = floor + rise + sole[k, 0] * scale - gy
         if t >= 0:
-            r = _tilt(h, x0, z0, inv, gx, gz, tilt * w)
-            ox, oy, oz = tx - ax, ty - ay, tz - az
-            ox, oy, oz = r[0] * ox + r[1] * oy + r[2] * oz, r[3] * ox + r[4] * oy + r[5] * oz, \
-                r[6] * ox + r[7] * oy + r[8] * oz
             toe_ground = height_at(h, x0, z0, inv, gx + ox, gz + oz) - root
             under = max(under, floor + toe_ground + sole[k, 1] * scale - (gy + oy))
         if under > FLOOR_TOLERANCE * leg:
             gy += under
         target[g, k, 0], target[g, k, 1], target[g, k, 2] = gx, gy, gz
         prev[g, k, 0], prev[g, k, 1], prev[g, k, 2] = px, py, pz
-        drop = min(drop, rise)
+        if s == LOCKED or low:  # the hips follow the feet on the ground, not a swinging one
+            drop = min(drop, rise)
         if w > 0.0 or gy != ay:
             moved = True
+            changed |= 1 << k
     if not use_pelvis:
         drop = 0.0
     p = pelvis[g]
@@ -199,12 +222,14 @@ def _plant_one(g, rows, legs, bend, sole, length, hips_below, below, settings, l
         for b in range(hips_below.shape[0]):
             pose[hips_below[b], 1, 3] += p
     for k in range(n_legs):
+        if p == 0.0 and not changed & (1 << k):
+            continue  # as animated
         u, m, e = legs[k, 0], legs[k, 1], legs[k, 2]
         solve_two_bone(pose, u, m, e, target[g, k, 0], target[g, k, 1], target[g, k, 2], 1.0, 0.02,
                        bend[k, 0], bend[k, 1], bend[k, 2], 0.0, 0.0, 0.0, 0.0, 1.0)
         f = tilt * weight[g, k]
         if f > 0.0 and h.shape[0] > 1:
-            r = _tilt(h, x0, z0, inv, target[g, k, 0], target[g, k, 2], f)
+            r = _tilt(h, x0, z0, inv, target[g, k, 3], target[g, k, 4], f)
             for col in range(3):
                 x, y, z = float(pose[e, 0, col]), float(pose[e, 1, col]), float(pose[e, 2, col])
                 pose[e, 0, col] = r[0] * x + r[1] * y + r[2] * z

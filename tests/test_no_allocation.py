@@ -2,9 +2,10 @@
 
 Every compiled function of the frame's modules that a frame of a world using every stage
 (update rates with held rows that move, pose sharing, every built-in effect, a prop attached to
-a joint) compiled is compiled again here without the on-disk cache (code loaded from the
-cache cannot be inspected) and its IR searched for calls to numba's allocators. Arrays made in a
-kernel's loop would show as such calls; the stages' Python sides allocate what the kernels need.
+a joint, planted feet over a height field, agents with a goal and an obstacle) compiled is
+compiled again here without the on-disk cache (code loaded from the cache cannot be inspected)
+and its IR searched for calls to numba's allocators. Arrays made in a kernel's loop would show
+as such calls; the stages' Python sides allocate what the kernels need.
 """
 
 import re
@@ -16,21 +17,29 @@ from numba.core.dispatcher import Dispatcher
 
 import oslecs.attachments
 import oslecs.effects_library
+import oslecs.ground
 import oslecs.ik
+import systems.avoidance
 import systems.blending
 import systems.clock
 import systems.effects
+import systems.feet
+import systems.gait
 import systems.local_to_model
 import systems.pose_sharing
 import systems.sampling
 import systems.skinning
+import systems.steering
 import systems.update_rate
 from oslecs import World
+from oslecs.agents import Circle, Point
 from oslecs.effects_library import BUILTIN_EFFECTS
+from oslecs.ground import HeightField
 from tests.synth import random_model
 
 MODULES = (systems.update_rate, systems.clock, systems.pose_sharing, systems.sampling, systems.blending,
-           systems.local_to_model, systems.skinning, oslecs.attachments, oslecs.effects_library, oslecs.ik)
+           systems.local_to_model, systems.skinning, oslecs.attachments, oslecs.effects_library, oslecs.ik,
+           systems.feet, oslecs.ground, systems.steering, systems.avoidance, systems.gait)
 ALLOCATOR = re.compile(r"call [^\n]*@\"?(NRT_MemInfo_alloc\w*|NRT_MemInfo_new\w*|NRT_Allocate\w*)")
 
 
@@ -47,6 +56,11 @@ def _run_every_stage():
         joints = chain if kind in ("two_bone_ik", "aim_chain") else [f"j{joint}"]
         world.add_effect(ids, kind, joints, **({"target": (0.1, 0.2, 0.3)} if kind == "two_bone_ik" else {}))
     world.attach(world.spawn(prop, 3), ids[:3], "j5")
+    world.set_ground(HeightField([[0.0, 0.3], [0.2, 0.5]], origin=(-1.0, -1.0), spacing=2.0))
+    world.plant_feet(ids, legs=[[sk.names[j] for j in chain]])
+    world.set_obstacles([Circle((5.0, 5.0), 0.5)])
+    world.add_agents(ids[:8], radius=0.05)
+    world.set_goals(ids[:8], Point((3.0, 3.0)))
     placement = world.table(person).columns["placement"]
     serial_max = systems.clock.SERIAL_MAX
     try:
@@ -116,7 +130,10 @@ def test_the_frames_kernels_call_no_allocator():
                 "systems.clock._advance_serial", "systems.local_to_model._fk", "systems.skinning._skin",
                 "systems.skinning._skin_single",
                 "systems.update_rate._schedule", "systems.update_rate._move_held", "systems.pose_sharing._group",
-                "systems.pose_sharing._copy", "oslecs.attachments._place"}
+                "systems.pose_sharing._copy", "oslecs.attachments._place", "systems.feet._plant",
+                "systems.feet._plant_one", "systems.feet._overstretched", "oslecs.ground.height_at",
+                "systems.steering.steer", "systems.steering.move", "systems.avoidance._bin", "systems.avoidance._orca",
+                "systems.avoidance._agent", "systems.avoidance._gather", "systems.gait.drive"}
     expected |= {f"oslecs.effects_library.{kind.function.py_func.__name__}" for kind in BUILTIN_EFFECTS.values()}
     assert expected <= names, expected - names
     assert sum(name.startswith("systems.effects.") for name in names) >= 3  # apply_pre, apply_post, apply_chain
