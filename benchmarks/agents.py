@@ -138,7 +138,7 @@ def format_agents(report: dict) -> str:
 
 def foot_sliding(model, speeds=(0.8, 1.3, 2.0), *, seconds: float = 6.0, fps: float = 30.0, gait=None,
                  turn: bool = False, threshold: float = 0.012, window=None, plant: bool = False, ground=None,
-                 frames: list | None = None) -> dict:
+                 frames: list | None = None, scale: float = 1.0) -> dict:
     """Planted-foot travel per metre walked (cm/m) of one agent of ``model`` (with its measured gait)
     walking from standstill toward a point at each preferred speed and stopping there: for each
     side, the lowest of its foot joints is planted in a frame where it is within ``threshold`` leg
@@ -147,7 +147,8 @@ def foot_sliding(model, speeds=(0.8, 1.3, 2.0), *, seconds: float = 6.0, fps: fl
     the point is off to the side, so the agent turns while it walks. ``window``: (start, stop)
     seconds measured (default: all). ``plant``: the feet are planted (:meth:`oslecs.World.plant_feet`).
     ``ground``: a height field walked over (heights are then taken over the ground under each
-    joint). ``frames``: a list that receives each speed's ``(F, joints, 3)`` foot positions."""
+    joint). ``frames``: a list that receives each speed's ``(F, joints, 3)`` foot positions.
+    ``scale``: the character's placement scale (model units to metres)."""
     from oslecs import locomotion
     from oslecs.agents import Point
     from oslecs.profile import model_profile
@@ -162,12 +163,12 @@ def foot_sliding(model, speeds=(0.8, 1.3, 2.0), *, seconds: float = 6.0, fps: fl
     sides = [[prof.roles[f"{s}_{r}"] for r in ("foot", "toe") if f"{s}_{r}" in prof.roles] for s in ("left", "right")]
     rest = model.skeleton.rest_world[:, :3, 3]
     up = np.asarray(prof.up)
-    leg = float((rest[prof.roles["hips"]] - rest[sides[0][0]]) @ up)
+    leg = float((rest[prof.roles["hips"]] - rest[sides[0][0]]) @ up) * scale
     out = {}
     for s in speeds:
         world = World(layers=3)
         world.set_ground(ground)
-        ids = world.spawn(model, 1)
+        ids = world.spawn(model, 1, placement=np.diag([scale, scale, scale, 1.0]))
         world.add_agents(ids, speed=s, gait=gait)
         if plant:
             world.plant_feet(ids)
@@ -184,19 +185,34 @@ def foot_sliding(model, speeds=(0.8, 1.3, 2.0), *, seconds: float = 6.0, fps: fl
         feet = np.asarray(feet)  # (F, joints, 3), world: y up
         if frames is not None:
             frames.append(feet)
-        slide, k = 0.0, 0
-        for joints in sides:
-            fj = feet[:, k: k + len(joints)]
-            k += len(joints)
-            hj = fj[..., 1] if ground is None else fj[..., 1] - ground.height(fj[..., 0], fj[..., 2])
-            low = np.argmin(hj, axis=1)
-            pos = fj[np.arange(len(fj)), low]
-            h = hj[np.arange(len(fj)), low]
-            planted = h <= h.min() + threshold * leg
-            if window is not None:
-                planted[: int(window[0] * fps)] = False
-                planted[int(window[1] * fps):] = False
-            both = planted[:-1] & planted[1:] & (low[:-1] == low[1:])
-            slide += float(np.sum(np.linalg.norm(np.diff(pos[:, [0, 2]], axis=0), axis=1)[both]))
+        keep = None
+        if window is not None:
+            keep = np.zeros(len(feet), bool)
+            keep[int(window[0] * fps): int(window[1] * fps)] = True
+        slide = planted_travel(feet, [len(j) for j in sides], threshold * leg, ground=ground, keep=keep)
         out[f"{s:g}"] = {"speed": s, "walked_m": walked, "sliding_cm_per_m": 100 * slide / max(walked, 1e-9)}
     return out
+
+
+def planted_travel(feet, sides, band: float, *, ground=None, keep=None) -> float:
+    """Horizontal travel of planted feet: ``feet (F, joints, 3)`` world positions (y up), the joints
+    of each side in turn, ``sides`` of them each (e.g. ankle and toe); per side, the lowest of its
+    joints (over the ``ground``, a height field, if given) is planted in a frame where it is within
+    ``band`` (world units) of its lowest height over the frames, and its travel is counted over
+    each pair of frames where it is planted in both (and is the same joint); ``keep (F,) bool``:
+    the frames counted. Summed over the sides."""
+    feet = np.asarray(feet, np.float64)
+    slide, k = 0.0, 0
+    for n in sides:
+        fj = feet[:, k: k + n]
+        k += n
+        hj = fj[..., 1] if ground is None else fj[..., 1] - ground.height(fj[..., 0], fj[..., 2])
+        low = np.argmin(hj, axis=1)
+        pos = fj[np.arange(len(fj)), low]
+        h = hj[np.arange(len(fj)), low]
+        planted = h <= h.min() + band
+        if keep is not None:
+            planted &= keep
+        both = planted[:-1] & planted[1:] & (low[:-1] == low[1:])
+        slide += float(np.sum(np.linalg.norm(np.diff(pos[:, [0, 2]], axis=0), axis=1)[both]))
+    return slide

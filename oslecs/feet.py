@@ -139,15 +139,15 @@ def _bend(sk, u, m, e) -> np.ndarray:
     return off if np.linalg.norm(off) > 1e-3 * chain else np.zeros(3)
 
 
-def _leg_data(model, legs) -> tuple:
-    """``(bend (L, 3), sole (L,), length (L,))`` of a model's legs."""
+def _leg_data(model, legs, up) -> tuple:
+    """``(bend (L, 3), sole (L, 2), length (L,))`` of a model's legs; heights along ``up``, the
+    model-space direction its placement turns to world +y."""
     from .profile import model_profile
     from .table import sample_world
 
     sk = model.skeleton
-    prof = model_profile(model)
-    up = np.asarray(prof.up, np.float64)
-    fwd = np.asarray(prof.forward, np.float64)
+    up = np.asarray(up, np.float64)
+    fwd = np.asarray(model_profile(model).forward, np.float64)
     rest = sk.rest_world[:, :3, 3]
     bend, sole, length = np.zeros((len(legs), 3)), np.zeros((len(legs), 2)), np.zeros(len(legs))
     lows = [[] for _ in legs]
@@ -228,7 +228,12 @@ class FeetControl:
             if not len(ids):
                 return
         sk = table.model.skeleton
-        bend, sole, length = _leg_data(table.model, chains) if old is None else (old.bend, old.sole, old.length)
+        if old is None:  # heights are measured as the stage sees them: along what the placement turns up
+            row = np.asarray(table.columns["placement"][rows[0], 1, :3], np.float64)
+            up = row / np.linalg.norm(row) if np.linalg.norm(row) > 1e-12 else np.array([0.0, 1.0, 0.0])
+            bend, sole, length = _leg_data(table.model, chains, up)
+        else:
+            bend, sole, length = old.bend, old.sole, old.length
         if old is None:
             from .profile import model_profile
 

@@ -13,10 +13,12 @@ For the characters of a table's feet group (:class:`oslecs.feet.FeetGroup`, made
    (the other end of the foot turns about it as animated), at the animated height, so a walk
    played a little too fast or too slow, a start, a stop or a turn does not slide it. It is
    released when it is no longer low or lifts (rises faster than :data:`LIFT_SPEED`), and blends
-   back to the animated foot over :data:`BLEND_S`; when the animated foot has drifted
+   back to the animated foot over :data:`BLEND_S` once it is off the ground (above half the
+   contact band: a released foot does not slide back on the floor); when the animated foot has drifted
    :data:`MAX_DRIFT` leg lengths from the lock while still low (a turn on the spot, a blend into a
    walk), it steps there instead: over :data:`STEP_S`, lifted on the way. A foot is locked again
-   only once free.
+   only once free. A jump of the animated foot (a clip whose root motion loops back, a character
+   moved) frees it at once: no blend across a cut.
 3. **Ground.** Each target is raised by how much higher the ground is under it than under the
    character (:mod:`oslecs.ground`); the hips (and everything below them) are lowered by the
    largest drop of the feet, smoothed over :data:`PELVIS_S`, so that the lower foot can reach.
@@ -48,6 +50,8 @@ from .update_rate import ALL_ROWS, due_rows
 CONTACT_HEIGHT = 0.05
 #: ... while its ankle moves slower than this many leg lengths per second.
 CONTACT_SPEED = 0.5
+#: ... or at any speed when within this share of that band of its planted height (touching).
+TOUCH = 0.2
 #: A locked foot lifts off (is released) once its sole is this share of the contact band up and
 #: rising faster than this many leg lengths per second.
 LIFT_HEIGHT = 0.2
@@ -156,10 +160,13 @@ def _plant_one(g, rows, legs, bend, sole, length, hips_below, below, settings, l
         lifting = False
         if low and started and elapsed > 0.0:
             vx, vz = (px - prev[g, k, 0]) / elapsed, (pz - prev[g, k, 2]) / elapsed
-            slow = math.sqrt(vx * vx + vz * vz) < CONTACT_SPEED * leg
+            # a foot on its planted height is in contact at any speed (a blend that slides it on the floor)
+            slow = math.sqrt(vx * vx + vz * vz) < CONTACT_SPEED * leg or min(heel, toe) <= TOUCH * band
             lifting = min(heel, toe) > LIFT_HEIGHT * band and (py - prev[g, k, 1]) > LIFT_SPEED * leg * elapsed
         s = state[g, k]
         w = weight[g, k]
+        if started and math.hypot(px - prev[g, k, 0], pz - prev[g, k, 2]) > MAX_DRIFT * leg:
+            s, w = FREE, 0.0  # the animation jumped (a clip looped back, a character moved): no blend across
         if s == LOCKED:
             ox, oz = (lock[g, k, 2], lock[g, k, 3]) if on_toe else (lock[g, k, 0], lock[g, k, 1])
             if not low or lifting:
@@ -171,8 +178,20 @@ def _plant_one(g, rows, legs, bend, sole, length, hips_below, below, settings, l
         elif s == FREE and slow:
             lock[g, k, 0], lock[g, k, 1], lock[g, k, 2], lock[g, k, 3] = ax, az, tx, tz
             s, w = LOCKED, 1.0
+        if s == RELEASING and (math.hypot(ax - lock[g, k, 0], az - lock[g, k, 1]) > MAX_DRIFT * leg or _overstretched(
+                pose, legs[k, 0], ax, ay, az, lock[g, k, 0], lock[g, k, 1], pelvis[g], leg, h, x0, z0, inv, root)):
+            s = STEPPING  # released but still on the ground, and left far behind: step
+        elif s == RELEASING and use_lock and min(heel, toe) <= TOUCH * band:
+            # back on the ground before it lifted: locked again where it is drawn (last frame's target)
+            lock[g, k, 0], lock[g, k, 1] = target[g, k, 0], target[g, k, 2]
+            lock[g, k, 2], lock[g, k, 3] = target[g, k, 0] + tx - ax, target[g, k, 2] + tz - az
+            s, w = LOCKED, 1.0
+        if s == RELEASING:  # the catch-up waits for the foot to leave the ground (half the contact band up)
+            up = min(max(2.0 * min(heel, toe) / band - 1.0, 0.0), 1.0)
+            w = w - up * elapsed / BLEND_S if elapsed > 0.0 else w
+        elif s == STEPPING:
+            w = w - elapsed / STEP_S if elapsed > 0.0 else w
         if s == RELEASING or s == STEPPING:
-            w = w - elapsed / (BLEND_S if s == RELEASING else STEP_S) if elapsed > 0.0 else w
             if w <= 0.0 or not use_lock:
                 s, w = FREE, 0.0
         state[g, k], weight[g, k] = s, w

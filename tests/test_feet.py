@@ -340,3 +340,78 @@ def test_scene_ground_and_feet_errors_name_the_key(tmp_path, ground, feet, key, 
         read_scene(_scene(tmp_path, ground, feet))
     text = e.value.report()
     assert key in text and message in text, text
+
+
+# -- every rig the shared assets hold -------------------------------------------------------------
+
+def _shared(pattern):
+    from tests.shared import ASSETS
+
+    return sorted(ASSETS.glob(pattern)) or [pytest.param(None, marks=pytest.mark.skip(
+        reason=f"no shared assets ({pattern}) under {ASSETS} (set OSLECS_SHARED)"))]
+
+
+def _legs_or_skip(model):
+    from oslecs.feet import leg_chains
+
+    try:
+        return leg_chains(model)
+    except ApiError as e:
+        pytest.skip(f"{model.name}: no humanoid legs to plant ({e})")
+
+
+def _played(model, plant, seconds=4.0):
+    """Every clip of ``model`` on its own character, its root motion kept, for ``seconds``: the
+    feet ``(F, n, 3)`` of each character and the legs' bone lengths ``(F, n, L, 2)``."""
+    prof = model_profile(model)
+    sides = [[prof.roles[f"{s}_{r}"] for r in ("foot", "toe") if f"{s}_{r}" in prof.roles] for s in ("left", "right")]
+    joints = sum(sides, [])
+    legs = _legs_or_skip(model)
+    world = World()
+    clips = list(model.clips) or [None]
+    place = np.tile(np.eye(4), (len(clips), 1, 1))
+    place[:, 0, 3] = 3.0 * np.arange(len(clips)) * float(np.ptp(model.skeleton.rest_world[:, :3, 3], axis=0).max())
+    ids = np.concatenate([world.spawn(model, 1, clip=c, placement=place[k]) for k, c in enumerate(clips)])
+    if plant:
+        world.plant_feet(ids)
+    feet, bones = [], []
+    for f in range(int(seconds * 30)):
+        world.step(1 / 30 if f else 0.0)
+        m = world.joint_world_matrices(model)[world.rows(ids)].astype(np.float64)
+        feet.append(m[:, joints][:, :, :3, 3])
+        bones.append([[[np.linalg.norm(m[i, b, :3, 3] - m[i, a, :3, 3]) for a, b in ((u, k), (k, e))]
+                       for u, k, e, _ in legs] for i in range(len(ids))])
+    return np.array(feet), np.array(bones), [len(s) for s in sides], legs
+
+
+@pytest.mark.parametrize("path", _shared("gltf/**/*.gl*") + _shared("bvh/**/*.bvh") + _shared("md5/**/*.md5mesh"),
+                         ids=lambda p: getattr(p, "name", "none"))
+def test_planted_feet_on_every_rig_playing_its_clips(path):
+    """Each rig with humanoid legs, every clip played with its root motion: planting keeps the
+    legs' lengths and the pose finite, slides no foot more than the clip does, and where the
+    rig has an idle, walk and run the whole walk planted stays within 3 cm/m."""
+    import warnings
+
+    from benchmarks.agents import planted_travel
+    from oslecs.errors import FormatWarning
+    from oslecs.formats import load
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FormatWarning)  # (a BVH's frame count one off: its own test's)
+        model = load(path)
+    free, animated, sides, legs = _played(model, plant=False)
+    planted, bones, _, _ = _played(model, plant=True)
+    assert np.all(np.isfinite(planted))
+    leg = float(np.median(np.sum(animated, axis=3)))  # thigh + shin
+    assert np.allclose(bones, animated, atol=1e-4 * leg)  # (clips may animate bone lengths: as animated)
+    for c in range(free.shape[1]):  # per clip: the planted feet slide no more than the animated ones
+        a = planted_travel(free[:, c], sides, 0.012 * leg)
+        b = planted_travel(planted[:, c], sides, 0.012 * leg)
+        assert b <= a + 0.01 * leg, (list(model.clips)[c] if model.clips else None, a, b)
+    try:
+        gait = locomotion.gait(locomotion.in_place(model))
+    except ApiError:
+        return  # no walk to drive
+    scale = 1.0 if 0.3 < leg < 3.0 else 0.85 / leg  # a rig in centimetres or inches: to a person's size
+    r = foot_sliding(model, speeds=(0.6, 1.2), seconds=8.0, gait=gait, plant=True, scale=scale)
+    assert all(v["sliding_cm_per_m"] <= 3.0 for v in r.values()), r
