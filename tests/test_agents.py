@@ -180,8 +180,9 @@ def test_feet_grip_the_ground_in_a_steady_walk(speed):
 
 
 def test_feet_over_a_whole_walk_with_start_and_stop():
-    """Start, walk 12 s and stop at 1.3 m/s: the whole walk (today 3.3 cm/m; transitions without a foot
-    lock slide: see the issue note). A bound that catches regressions of the speed matching."""
+    """Start, walk 12 s and stop at 1.3 m/s, feet not planted: the whole walk (3.3 cm/m; the idle/walk
+    transitions slide without planted feet, tests/test_feet.py). A bound that catches regressions of
+    the speed matching."""
     r = foot_sliding(humanoid(), speeds=(1.3,), seconds=12.0)["1.3"]
     assert r["sliding_cm_per_m"] <= 4.0, r
 
