@@ -54,6 +54,12 @@ def plot(scene, out: str | os.PathLike, seconds: float | None = None) -> Path:
         raise ApiError(f"{out}: expected a .png, .svg or .pdf file")
     data = simulate(scene, seconds)
     fig, ax = plt.subplots(figsize=(9, 7), dpi=110)
+    ground = scene.ground
+    if ground is not None:  # the height field's contours under the paths
+        x0, z0, x1, z1 = ground.extent
+        gx, gz = np.meshgrid(np.linspace(x0, x1, 120), np.linspace(z0, z1, 120))
+        lines = ax.contour(gx, gz, ground.height(gx, gz), levels=10, colors="0.7", linewidths=0.6)
+        ax.clabel(lines, fontsize=6, fmt="%.1f m")
     for o in scene_obstacles(scene.data):
         if isinstance(o, Circle):
             ax.add_patch(plt.Circle(o.center, o.radius, color="0.55"))
