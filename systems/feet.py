@@ -9,16 +9,18 @@ For the characters of a table's feet group (:class:`oslecs.feet.FeetGroup`, made
    foot turns and a heel rises) unless the toe is the higher of the two over its planted height by
    :data:`PIVOT_BIAS` of that band (a heel strike): then the ankle.
 2. **Lock.** A low foot whose pivot moves horizontally slower than :data:`CONTACT_SPEED` leg
-   lengths a second is locked where it is drawn: from then on the pivot stays at its lock point
-   (the other end of the foot turns about it as animated), at the animated height, so a walk
-   played a little too fast or too slow, a start, a stop or a turn does not slide it. It is
-   released when it is no longer low or lifts (rises faster than :data:`LIFT_SPEED`), and blends
-   back to the animated foot over :data:`BLEND_S` once it is off the ground (above half the
-   contact band: a released foot does not slide back on the floor); when the animated foot has drifted
-   :data:`MAX_DRIFT` leg lengths from the lock while still low (a turn on the spot, a blend into a
-   walk), it steps there instead: over :data:`STEP_S`, lifted on the way. A foot is locked again
-   only once free. A jump of the animated foot (a clip whose root motion loops back, a character
-   moved) frees it at once: no blend across a cut.
+   lengths a second, or that touches (within :data:`TOUCH` of the band: a blend sliding it on the
+   floor), is locked where it is drawn: from then on the pivot stays at its lock point (the other
+   end of the foot turns about it as animated), at the animated height, so a walk played a little
+   too fast or too slow, a start, a stop or a turn does not slide it. It is released when it is no
+   longer low or lifts (rises faster than :data:`LIFT_SPEED`), and blends back to the animated
+   foot over :data:`BLEND_S` once it is off the ground (above half the contact band: a released
+   foot does not slide back on the floor; one that comes back down is locked again where it is).
+   When the animated foot has drifted :data:`MAX_DRIFT` leg lengths from a lock still on the
+   ground, or the leg cannot reach it (:data:`MAX_REACH`), the foot steps there instead: over
+   :data:`STEP_S`, lifted on the way (a turn on the spot, a blend into a walk). A jump of the
+   animated foot (a clip whose root motion loops back, a character moved) frees it at once: no
+   blend across a cut.
 3. **Ground.** Each target is raised by how much higher the ground is under it than under the
    character (:mod:`oslecs.ground`); the hips (and everything below them) are lowered by the
    largest drop of the feet, smoothed over :data:`PELVIS_S`, so that the lower foot can reach.
@@ -48,7 +50,7 @@ from .update_rate import ALL_ROWS, due_rows
 
 #: A foot is in contact within this many leg lengths of its planted height ...
 CONTACT_HEIGHT = 0.05
-#: ... while its ankle moves slower than this many leg lengths per second.
+#: ... and locks while its pivot (toe or heel) moves slower than this many leg lengths per second ...
 CONTACT_SPEED = 0.5
 #: ... or at any speed when within this share of that band of its planted height (touching).
 TOUCH = 0.2
