@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .camera import DEFAULT_LIGHTS, AmbientLight, Camera, DirectionalLight, PointLight
+from .culling import frustum_planes, in_view
 from .errors import ApiError
 from .limits import MAX_SIDE
 from .model import Model
@@ -100,18 +101,22 @@ class Renderer:
         "contact": a soft dark disc under each character (cheap, streamed with the crowd);
         "directional": pyrender's shadow map from the first directional light (a second pass
         over every vertex).
+    culling : bool
+        Draw only the characters the camera may see (:mod:`oslecs.culling`: conservative
+        bounding spheres, so the frame is the same); ignored with directional shadows.
 
     Attributes
     ----------
     last_timings : dict
         Of the last :meth:`render`, in milliseconds: ``upload_ms`` (vertex/colour/shadow
         uploads and buffer rebuilds), ``draw_ms`` (GL drawing until finished), ``readback_ms``
-        (pixels to numpy), ``total_ms``; and ``rebuilt``, the number of models whose buffers
-        were (re)created.
+        (pixels to numpy), ``total_ms``; ``rebuilt``, the number of models whose buffers
+        were (re)created; ``culled``, the characters not drawn.
     """
 
     def __init__(self, width: int, height: int, *, background=(0.72, 0.80, 0.88), msaa: int = 0, ground: bool = True,
-                 ground_color=(0.50, 0.49, 0.46), ground_size=None, shadows: str = "contact"):
+                 ground_color=(0.50, 0.49, 0.46), ground_size=None, shadows: str = "contact",
+                 culling: bool = False):
         for name, v in (("width", width), ("height", height)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= MAX_SIDE:
                 raise ApiError(f"{name}: expected a whole number of pixels in 1..{MAX_SIDE}, got {v!r}")
@@ -123,6 +128,9 @@ class Renderer:
             raise ApiError(f"ground_size: expected a positive length or None, got {ground_size!r}")
         self.width, self.height = int(width), int(height)
         self.shadows = shadows
+        #: Draw only the characters the camera may see (oslecs.culling; the same pixels). Off with
+        #: directional shadows: a character out of view may cast one into it.
+        self.culling = bool(culling) and shadows != "directional"
         self._ground_size = None if ground_size is None else float(ground_size)
         self._platform = None
         self._gl = None
@@ -270,7 +278,8 @@ class Renderer:
         self._camera.matrix = camera.projection_matrix(self.width / self.height)
         self._camera.znear, self._camera.zfar = float(camera.znear), float(camera.zfar)
         self._scene.set_pose(self._camera_node, np.linalg.inv(camera.view_matrix()))
-        rebuilt = 0
+        rebuilt = culled = 0
+        planes = frustum_planes(camera, self.width / self.height) if self.culling else None
         live = set()
         feet, bounds, heights = [], [], []
         want_feet = self.shadows != "none" or (self._ground_node is not None and self._ground_size is None)
@@ -291,9 +300,16 @@ class Renderer:
                 self._batches[id(model)] = batch
                 rebuilt += 1
             live.add(id(model))
-            batch.stream(world)
+            rows = None
+            if self.culling and n:
+                seen = in_view(world, model, camera, self.width / self.height, planes=planes)
+                if not seen.all():
+                    rows = np.flatnonzero(seen)
+                    culled += n - len(rows)
+            batch.stream(world, rows)
             if n:
-                batch.update_colors(self._row_tints(model, world.ids(model)))
+                tints = self._row_tints(model, world.ids(model))
+                batch.update_colors(tints if rows is None else tints[rows])
                 if want_feet and len(batch.palette):
                     centre, radius, alpha, height, joints = _contacts(world, model, batch.palette)
                     feet.append((centre, radius, alpha))
@@ -314,7 +330,7 @@ class Renderer:
         t2 = time.perf_counter()
         self.last_timings = {"upload_ms": 1e3 * (t1 - t0), "draw_ms": 1e3 * (self._gl.draw_done - t1),
                              "readback_ms": 1e3 * (t2 - self._gl.draw_done), "total_ms": 1e3 * (t2 - t0),
-                             "rebuilt": rebuilt}
+                             "rebuilt": rebuilt, "culled": culled}
         return frame
 
     def _drop(self, key) -> None:

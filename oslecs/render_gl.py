@@ -289,12 +289,19 @@ class ModelBatch:
         self.mesh = pyrender.Mesh(self.primitives, is_visible=bool(self.primitives)) if self.primitives else None
         self.node = None
 
-    def stream(self, world) -> int:
-        """Upload this frame's posed vertices and normals; returns the number of characters."""
-        n = world.count(self.model)
-        if n:
-            _write(self.vbo_pos, world.vertices(self.model))
-            _write(self.vbo_nrm, world.normals(self.model))
+    def stream(self, world, rows=None) -> int:
+        """Upload this frame's posed vertices and normals, of every character or of the table rows
+        ``rows`` (ascending: the drawn ones, in their order); returns the number drawn."""
+        if rows is None:
+            n = world.count(self.model)
+            if n:
+                _write(self.vbo_pos, world.vertices(self.model))
+                _write(self.vbo_nrm, world.normals(self.model))
+        else:
+            n = len(rows)
+            if n:
+                _write(self.vbo_pos, world.vertices(self.model)[rows])
+                _write(self.vbo_nrm, world.normals(self.model)[rows])
         for prim, t in zip(self.primitives, self.tri_count):
             prim.draw_prefix(n * t)
         if self.mesh is not None:

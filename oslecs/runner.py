@@ -492,7 +492,7 @@ def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tup
         terrain = scene.ground is not None  # drawn as a prop (build); contact discs would lie flat at y = 0
         with Renderer(width, height, background=tuple(o["background"][:3]), ground=ground["enabled"] and not terrain,
                       ground_color=tuple(ground["color"][:3]), ground_size=ground["size"] or None,
-                      shadows="none" if terrain else ground["shadows"]) as renderer:
+                      shadows="none" if terrain else ground["shadows"], culling=detail["culling"]) as renderer:
             for model, (ids, rgb) in run.tints.items():
                 renderer.set_tint(model, ids, rgb)
             with open_writer(path, fps=fps, size=(width, height)) as writer:
@@ -519,6 +519,11 @@ def _play(run: Run, renderer, writer, rng: range, dt: float, aspect: float, ligh
     """Step the world through frames ``0 .. rng.stop - 1`` and render and write those in ``rng``,
     checking for a signal before each (``timings``: seconds per frame of each phase)."""
     reduce_rates, share_poses = max(detail["update_every"]) > 1, max(detail["share_step"]) > 0
+    culling = None
+    if detail["culling"] and renderer.culling and not reduce_rates:
+        from .culling import SkinCulling
+
+        culling = SkinCulling()
     for f in range(rng.stop):
         interrupts.check()
         t0 = _time.perf_counter()
@@ -526,17 +531,22 @@ def _play(run: Run, renderer, writer, rng: range, dt: float, aspect: float, ligh
         run.fire_actions(now)
         if f:
             run.travel(dt)
+        camera = camera_at(run, now, aspect)
         if reduce_rates or share_poses:
-            eye = camera_at(run, now, aspect).position
+            eye = camera.position
             if reduce_rates:
                 run.world.set_update_rate_by_distance(eye, detail["distances"], detail["update_every"])
             if share_poses:
                 run.world.set_pose_sharing_by_distance(eye, detail["distances"], detail["share_step"])
+        if culling is not None and f >= rng.start:
+            culling.before(run.world, camera, aspect)
         run.world.step(dt if f else 0.0)
+        if culling is not None and f >= rng.start:
+            culling.after(run.world, camera, aspect)
         t1 = _time.perf_counter()
         if f < rng.start:
             continue
-        frame = renderer.render(run.world, camera_at(run, now, aspect), lights)
+        frame = renderer.render(run.world, camera, lights)
         t2 = _time.perf_counter()
         writer.write(frame)
         t3 = _time.perf_counter()

@@ -1,0 +1,135 @@
+"""Frustum culling: which characters a camera can see, from their joints, conservatively.
+
+A character's bounding sphere is centred on its deforming joints' bounding box and reaches the
+farthest of them plus the model's **skin reach** (the farthest any vertex lies from a joint that
+weighs on it, in that joint's bind frame) times the joints' largest scale: a skinned vertex is a
+weighted mean of points each that close to its joint, so the posed mesh stays inside (for joints
+without shear). A sphere wholly outside one of the six planes of the
+camera's frustum is culled. Nothing that can show is culled, so a frame drawn with culling is
+the frame drawn without it, pixel for pixel (tested); the saving is the vertices not skinned,
+uploaded or drawn.
+
+:func:`in_view` is what the renderer draws (``Renderer(culling=True)``) and what a run skins
+(``[level_of_detail] culling``: characters out of view this frame keep their last mesh,
+:meth:`oslecs.World.set_skinning`). A run decides before the step, from the previous frame's
+joints, with a margin of twice each character's last move, and re-skins at once the few that
+turn out to be visible all the same.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = ["frustum_planes", "in_view", "skin_reach", "spheres"]
+
+#: Relative slack added to every sphere (float32 joints, the rasteriser's edge rules).
+SLACK = 0.02
+
+
+def frustum_planes(camera, aspect: float) -> np.ndarray:
+    """``(6, 4)``: the camera's frustum planes ``(a, b, c, d)``, inside where ``a x + b y + c z + d
+    >= 0`` in world space, normals of unit length (left, right, bottom, top, near, far)."""
+    m = camera.projection_matrix(aspect) @ camera.view_matrix()
+    rows = np.stack([m[3] + m[0], m[3] - m[0], m[3] + m[1], m[3] - m[1], m[3] + m[2], m[3] - m[2]])
+    return rows / np.linalg.norm(rows[:, :3], axis=1, keepdims=True)
+
+
+@lru_cache(maxsize=64)
+def _reach(model) -> float:
+    mesh = model.mesh
+    if mesh is None or mesh.num_vertices == 0:
+        return 0.0
+    v = np.concatenate([np.asarray(mesh.positions, np.float64), np.ones((mesh.num_vertices, 1))], axis=1)
+    inv = np.asarray(mesh.palette_inverse_bind, np.float64)
+    reach = 0.0
+    for k in range(mesh.influence_joints.shape[1]):  # every influence that weighs: a blend stays inside
+        used = np.asarray(mesh.influence_weights[:, k]) > 0
+        if np.any(used):
+            local = np.einsum("vij,vj->vi", inv[np.asarray(mesh.influence_joints[used, k])], v[used])[:, :3]
+            reach = max(reach, float(np.max(np.linalg.norm(local, axis=1))))
+    return reach
+
+
+def skin_reach(model) -> float:
+    """The farthest a vertex of ``model`` lies from a joint that weighs on it, in that joint's bind
+    frame (unscaled): posed, it is at most this times the joint's scale from the joint."""
+    return _reach(model)
+
+
+def spheres(world, model) -> tuple:
+    """``(centres (n, 3), radii (n,))`` world-space bounding spheres of ``model``'s characters (in
+    row order) from their current joints (those the mesh uses): the joints' box centre, out to the
+    farthest joint plus :func:`skin_reach` times the largest scale among those joints."""
+    m = world.joint_world_matrices(model)
+    n = len(m)
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(0)
+    palette = np.unique(np.asarray(model.mesh.palette_joints)) if model.mesh is not None else np.arange(m.shape[1])
+    joints = m[:, palette]
+    p = joints[:, :, :3, 3].astype(np.float64)
+    centre = (p.min(axis=1) + p.max(axis=1)) / 2
+    radius = np.sqrt(((p - centre[:, None]) ** 2).sum(axis=2).max(axis=1))
+    lin = joints[:, :, :3, :3]
+    scale = np.sqrt(np.einsum("npij,npij->npj", lin, lin).max(axis=(1, 2)))  # the largest column norm
+    return centre, (radius + skin_reach(model) * scale.astype(np.float64)) * (1.0 + SLACK)
+
+
+def in_view(world, model, camera, aspect: float, *, margin=0.0, planes=None, bounds=None) -> np.ndarray:
+    """``(n,) bool``: which of ``model``'s characters (row order) the camera may see; ``margin``
+    (a number or one per row, world units) widens each sphere; ``bounds``: :func:`spheres`, if
+    already made."""
+    centre, radius = spheres(world, model) if bounds is None else bounds
+    if not len(centre):
+        return np.zeros(0, bool)
+    planes = frustum_planes(camera, aspect) if planes is None else planes
+    dist = centre @ planes[:, :3].T + planes[:, 3]
+    return np.all(dist >= -(radius + np.asarray(margin, np.float64))[:, None], axis=1)
+
+
+class SkinCulling:
+    """A run's skinning culled to what the camera may see (:mod:`oslecs.runner`): :meth:`before`
+    a step turns skinning off for the characters out of view, :meth:`after` it re-skins at once
+    any that turned out visible. For worlds where every character is posed every frame (no
+    reduced update rates: a held row is not re-skinned when it comes back into view)."""
+
+    def __init__(self):
+        self._centres = {}  # id(model) -> (n, 3) sphere centres at the last step
+        self.culled = 0  # characters not skinned, last step
+        self.missed = 0  # characters re-skinned after a step, over the run
+
+    def before(self, world, camera, aspect: float) -> None:
+        planes = frustum_planes(camera, aspect)
+        self.culled = 0
+        for model in world.models:
+            n = world.count(model)
+            if not n or model.mesh is None:
+                continue
+            centre, radius = spheres(world, model)
+            last = self._centres.get(id(model))
+            # twice each one's last move (or its radius, not knowing it): it moves about as much again
+            margin = 2.0 * np.linalg.norm(centre - last, axis=1) if last is not None and len(last) == n else radius
+            self._centres[id(model)] = centre
+            seen = in_view(world, model, camera, aspect, margin=margin, planes=planes, bounds=(centre, radius))
+            world.set_skinning(world.ids(model), seen)
+            self.culled += int(n - seen.sum())
+
+    def after(self, world, camera, aspect: float) -> None:
+        from systems.skinning import skin_meshes
+
+        planes = frustum_planes(camera, aspect)
+        for model in world.models:
+            n = world.count(model)
+            if not n or model.mesh is None:
+                continue
+            table = world.table(model)
+            off = table.columns["skin_enabled"][:n] == 0
+            if not off.any():
+                continue
+            late = in_view(world, model, camera, aspect, planes=planes) & off
+            if late.any():
+                world.set_skinning(world.ids(model)[late], True)
+                skin_meshes(table)
+                self.missed += int(late.sum())
+
