@@ -38,6 +38,7 @@ from systems.schedule import FRAME
 from .machine import _cpu_times, _fill, _fill_streaming, _load, machine, steal_fraction, stream
 from .agents import AGENT_SIZES, bench_agents, format_agents
 from .feet import FEET_SIZES, bench_feet, format_feet
+from .render import RENDER_SIZES, bench_render, format_render
 from .propagation import PROPAGATION_JOINTS, bench_propagation, format_propagation
 from .reference import NaivePipeline, skin_before
 from .report import _target, markdown
@@ -82,6 +83,10 @@ def add_arguments(p) -> None:
                         "through pyrvo when it is installed; --sizes are agent counts (default: "
                         f"{' '.join(map(str, AGENT_SIZES))})")
     p.add_argument("--no-rvo2", action="store_true", help="with --agents: do not run RVO2")
+    p.add_argument("--render", action="store_true",
+                   help="instead: rendering a crowd (CesiumMan from the shared assets, else the humanoid): each "
+                        "phase of a frame, level of detail off and on, at 640x360 and 1280x720; --sizes are "
+                        f"character counts (default: {' '.join(map(str, RENDER_SIZES))})")
     p.add_argument("--feet", action="store_true",
                    help="instead: planted feet: foot sliding over whole walks (straight, turning, over hills) "
                         "with and without World.plant_feet, and the plant_feet stage's cost; --sizes are character "
@@ -498,6 +503,15 @@ def run_from_args(args) -> int:
                               seed=args.seed, rvo2=not args.no_rvo2)
         print(format_agents(report))
         _write(report, Path(args.out or "benchmarks/results/agents.json"))
+        return 0
+    if getattr(args, "render", False):
+        sizes = args.sizes or ([100] if args.quick else list(RENDER_SIZES))
+        frames = args.frames if args.frames is not None else (2 if args.quick else 3)
+        _check_counts(sizes=(min(sizes), 1), frames=(frames, 1), warmup=(args.warmup or 0, 0))
+        report = bench_render(sizes, resolutions=((640, 360),) if args.quick else ((640, 360), (1280, 720)),
+                              frames=frames, warmup=1 if args.warmup is None else args.warmup)
+        print(format_render(report))
+        _write(report, Path(args.out or "benchmarks/results/render.json"))
         return 0
     if getattr(args, "feet", False):
         sizes = args.sizes or ([200] if args.quick else list(FEET_SIZES))

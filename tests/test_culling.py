@@ -16,7 +16,8 @@ def _models():
 
     out = [pytest.param("humanoid", id="humanoid")]
     for rel in ("gltf/khronos/CesiumMan.glb", "gltf/khronos/Fox.glb", "gltf/mixamo/Soldier.glb",
-                "gltf/quaternius/RobotExpressive.glb", "gltf/khronos/RiggedFigure.glb", "md5/bob/Bob.md5mesh"):
+                "gltf/quaternius/RobotExpressive.glb", "gltf/khronos/RiggedFigure.glb",
+                "md5/bob/Bob.md5mesh"):
         out.append(pytest.param(rel, id=rel.split("/")[-1],
                                 marks=pytest.mark.skipif(not (ASSETS / rel).is_file(), reason=f"{rel} not in {ASSETS}")))
     return out
