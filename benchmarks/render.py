@@ -96,7 +96,7 @@ def bench_one(model, clip, n, resolution, view, lod, frames, warmup) -> dict:
             skin = stages.get("skin_meshes", 0.0)
             phases["animation"].append(t2 - t1 - skin)
             phases["skinning"].append(skin)
-            phases["culling"].append((t1 - t0) + (t3 - t2))
+            phases["culling"].append((t1 - t0) + (t3 - t2) if culling is not None else 0.0)
             phases["upload"].append(lt["upload_ms"] / 1e3)
             phases["draw"].append(lt["draw_ms"] / 1e3)
             phases["readback"].append(lt["readback_ms"] / 1e3)

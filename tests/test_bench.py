@@ -244,3 +244,20 @@ def test_the_fused_frame_prototype_writes_its_results(tmp_path, capsys):
         assert set(per) == {"2", "20"} and all(v > 0 for v in per.values())
         assert r["spread"] == pytest.approx(max(per.values()) / min(per.values()))
     assert "spread" in capsys.readouterr().out and not list(tmp_path.glob("*.tmp"))
+
+
+def test_bench_render_times_each_phase_with_lod_off_and_on(tmp_path, capsys):
+    out = tmp_path / "render.json"
+    assert main(["bench", "--render", "--quick", "--sizes", "6", "--frames", "1", "--warmup", "0",
+                 "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    rows = report["rows"]
+    assert {(r["view"], r["lod"]) for r in rows} == {("whole", "off"), ("whole", "on"), ("inside", "off"),
+                                                       ("inside", "on")}
+    for r in rows:
+        assert r["characters"] == 6 and r["resolution"] == "640x360"
+        assert all(r[k] >= 0 for k in ("animation", "skinning", "culling", "upload", "draw", "readback", "encoding"))
+        assert r["draw"] > 0 and 0 <= r["drawn"] <= 6
+        assert (r["culling"] == 0) == (r["lod"] == "off")
+    assert "| 6 | 640x360 | whole | off |" in capsys.readouterr().out
+    assert main(["bench", "--render", "--sizes", "0", "--out", str(tmp_path / "x.json")]) == 2
