@@ -18,9 +18,11 @@ turn out to be visible all the same.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
+from numba import njit, prange
 
 __all__ = ["frustum_planes", "in_view", "skin_reach", "spheres"]
 
@@ -61,19 +63,48 @@ def skin_reach(model) -> float:
 def spheres(world, model) -> tuple:
     """``(centres (n, 3), radii (n,))`` world-space bounding spheres of ``model``'s characters (in
     row order) from their current joints (those the mesh uses): the joints' box centre, out to the
-    farthest joint plus :func:`skin_reach` times the largest scale among those joints."""
+    farthest joint plus :func:`skin_reach` times the largest scale among those joints (one
+    parallel kernel over the rows)."""
     m = world.joint_world_matrices(model)
     n = len(m)
     if n == 0:
         return np.zeros((0, 3)), np.zeros(0)
-    palette = np.unique(np.asarray(model.mesh.palette_joints)) if model.mesh is not None else np.arange(m.shape[1])
-    joints = m[:, palette]
-    p = joints[:, :, :3, 3].astype(np.float64)
-    centre = (p.min(axis=1) + p.max(axis=1)) / 2
-    radius = np.sqrt(((p - centre[:, None]) ** 2).sum(axis=2).max(axis=1))
-    lin = joints[:, :, :3, :3]
-    scale = np.sqrt(np.einsum("npij,npij->npj", lin, lin).max(axis=(1, 2)))  # the largest column norm
-    return centre, (radius + skin_reach(model) * scale.astype(np.float64)) * (1.0 + SLACK)
+    palette = _palette(model, m.shape[1])  # cached per model
+    centre, radius = np.empty((n, 3)), np.empty(n)
+    _spheres(m, palette, skin_reach(model) * (1.0 + SLACK), 1.0 + SLACK, centre, radius)
+    return centre, radius
+
+
+@lru_cache(maxsize=64)
+def _palette(model, joints: int) -> np.ndarray:
+    """The joints the mesh uses (every joint without a mesh)."""
+    if model.mesh is None:
+        return np.arange(joints, dtype=np.int64)
+    return np.unique(np.asarray(model.mesh.palette_joints)).astype(np.int64)
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def _spheres(m, palette, reach, slack, centre, radius):
+    for i in prange(m.shape[0]):
+        lo0 = lo1 = lo2 = np.inf
+        hi0 = hi1 = hi2 = -np.inf
+        scale2 = 0.0
+        for q in range(palette.shape[0]):
+            j = palette[q]
+            x, y, z = float(m[i, j, 0, 3]), float(m[i, j, 1, 3]), float(m[i, j, 2, 3])
+            lo0, lo1, lo2 = min(lo0, x), min(lo1, y), min(lo2, z)
+            hi0, hi1, hi2 = max(hi0, x), max(hi1, y), max(hi2, z)
+            for c in range(3):  # the largest column norm of the joint's linear part
+                s = float(m[i, j, 0, c]) ** 2 + float(m[i, j, 1, c]) ** 2 + float(m[i, j, 2, c]) ** 2
+                scale2 = max(scale2, s)
+        cx, cy, cz = (lo0 + hi0) / 2, (lo1 + hi1) / 2, (lo2 + hi2) / 2
+        r2 = 0.0
+        for q in range(palette.shape[0]):
+            j = palette[q]
+            dx, dy, dz = float(m[i, j, 0, 3]) - cx, float(m[i, j, 1, 3]) - cy, float(m[i, j, 2, 3]) - cz
+            r2 = max(r2, dx * dx + dy * dy + dz * dz)
+        centre[i, 0], centre[i, 1], centre[i, 2] = cx, cy, cz
+        radius[i] = math.sqrt(r2) * slack + reach * math.sqrt(scale2)
 
 
 def in_view(world, model, camera, aspect: float, *, margin=0.0, planes=None, bounds=None) -> np.ndarray:

@@ -16,6 +16,7 @@ from numba import njit
 from numba.core.dispatcher import Dispatcher
 
 import oslecs.attachments
+import oslecs.culling
 import oslecs.effects_library
 import oslecs.ground
 import oslecs.ik
@@ -39,7 +40,7 @@ from tests.synth import random_model
 
 MODULES = (systems.update_rate, systems.clock, systems.pose_sharing, systems.sampling, systems.blending,
            systems.local_to_model, systems.skinning, oslecs.attachments, oslecs.effects_library, oslecs.ik,
-           systems.feet, oslecs.ground, systems.steering, systems.avoidance, systems.gait)
+           systems.feet, oslecs.ground, systems.steering, systems.avoidance, systems.gait, oslecs.culling)
 ALLOCATOR = re.compile(r"call [^\n]*@\"?(NRT_MemInfo_alloc\w*|NRT_MemInfo_new\w*|NRT_Allocate\w*)")
 
 
@@ -68,6 +69,7 @@ def _run_every_stage():
             placement[: len(ids), 0, 3] += 0.1
             systems.clock.SERIAL_MAX = serial_max if k % 2 else 0  # the clocks' parallel kernel runs too
             world.step(1 / 30)
+        oslecs.culling.spheres(world, person)  # the culling's bounds (a run's, between steps)
     finally:
         systems.clock.SERIAL_MAX = serial_max
     return world
@@ -133,7 +135,8 @@ def test_the_frames_kernels_call_no_allocator():
                 "systems.pose_sharing._copy", "oslecs.attachments._place", "systems.feet._plant",
                 "systems.feet._plant_one", "systems.feet._overstretched", "oslecs.ground.height_at",
                 "systems.steering.steer", "systems.steering.move", "systems.avoidance._bin", "systems.avoidance._orca",
-                "systems.avoidance._agent", "systems.avoidance._gather", "systems.gait.drive"}
+                "systems.avoidance._agent", "systems.avoidance._gather", "systems.gait.drive",
+                "oslecs.culling._spheres"}
     expected |= {f"oslecs.effects_library.{kind.function.py_func.__name__}" for kind in BUILTIN_EFFECTS.values()}
     assert expected <= names, expected - names
     assert sum(name.startswith("systems.effects.") for name in names) >= 3  # apply_pre, apply_post, apply_chain
