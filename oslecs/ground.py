@@ -19,6 +19,7 @@ from numba import njit
 from numpy.typing import ArrayLike
 
 from .errors import ApiError
+from .limits import MAX_MAGNITUDE
 
 __all__ = ["HeightField", "height_at", "normal_at"]
 
@@ -46,10 +47,10 @@ class HeightField:
                            f"along x), got shape {h.shape}")
         if h.size > MAX_SAMPLES:
             raise ApiError(f"heights: {h.shape[0]} x {h.shape[1]} samples is more than the {MAX_SAMPLES:,} allowed")
-        bad = np.argwhere(~np.isfinite(h))
+        bad = np.argwhere(~np.isfinite(h) | (np.abs(np.nan_to_num(h)) > MAX_MAGNITUDE))
         if len(bad):
             raise ApiError(f"heights: row {int(bad[0][0])}, column {int(bad[0][1])} is {h[tuple(bad[0])]}; "
-                           "every height must be a finite number")
+                           f"every height must be a finite number of magnitude at most {MAX_MAGNITUDE:g}")
         o = np.asarray(origin, np.float64).reshape(-1)
         if o.shape != (2,) or not np.all(np.isfinite(o)):
             raise ApiError(f"origin: expected [x, z], two finite numbers, got {origin!r}")

@@ -67,6 +67,7 @@ def test_the_height_fields_mesh_lies_on_its_heights():
 @pytest.mark.parametrize("heights, kwargs, message", [
     ([[0, 1]], {}, "at least 2 x 2"),
     ([[0, 1], [0, np.nan]], {}, "row 1, column 1"),
+    ([[0, 1e30], [0, 0]], {}, "row 0, column 1 .* magnitude"),
     ([[0, 1], [0, 1]], {"spacing": 0}, "spacing"),
     ([[0, 1], [0, 1]], {"origin": (1, 2, 3)}, "origin"),
     ("hills", {}, "2-D grid"),
