@@ -13,7 +13,8 @@ uploaded or drawn.
 (``[level_of_detail] culling``: characters out of view this frame keep their last mesh,
 :meth:`oslecs.World.set_skinning`). A run decides before the step, from the previous frame's
 joints, with a margin of twice each character's last move, and re-skins at once the few that
-turn out to be visible all the same.
+turn out to be visible with a mesh that is not of their current pose (:class:`SkinCulling`; with
+reduced update rates too).
 """
 
 from __future__ import annotations
@@ -122,11 +123,16 @@ def in_view(world, model, camera, aspect: float, *, margin=0.0, planes=None, bou
 class SkinCulling:
     """A run's skinning culled to what the camera may see (:mod:`oslecs.runner`): :meth:`before`
     a step turns skinning off for the characters out of view, :meth:`after` it re-skins at once
-    any that turned out visible. For worlds where every character is posed every frame (no
-    reduced update rates: a held row is not re-skinned when it comes back into view)."""
+    any that turned out visible with a mesh that is not of their current pose.
+
+    A mesh is current when the character was skinned at this step, or was left alone by it (held
+    at a reduced update rate, not moved) with a mesh that was current before; a character whose
+    skinning was off at a step is taken to have an old mesh from then on until it is skinned
+    again (conservative: a held character culled while it did not move is re-skinned needlessly)."""
 
     def __init__(self):
         self._centres = {}  # id(model) -> (n, 3) sphere centres at the last step
+        self._stale = {}  # id(model) -> (entity ids (n,), mesh not of the current pose (n,) bool)
         self.culled = 0  # characters not skinned, last step
         self.missed = 0  # characters re-skinned after a step, over the run
 
@@ -146,8 +152,19 @@ class SkinCulling:
             world.set_skinning(world.ids(model), seen)
             self.culled += int(n - seen.sum())
 
+    def _stale_before(self, model, ids) -> np.ndarray:
+        known = self._stale.get(id(model))
+        if known is None:
+            return np.zeros(len(ids), bool)  # every mesh was made by full skinning so far
+        old_ids, old = known
+        if len(old_ids) == len(ids) and np.array_equal(old_ids, ids):
+            return old
+        at = {int(e): k for k, e in enumerate(old_ids)}
+        return np.array([old[at[int(e)]] if int(e) in at else True for e in ids], bool)
+
     def after(self, world, camera, aspect: float) -> None:
         from systems.skinning import skin_meshes
+        from systems.update_rate import ALL_ROWS, skin_rows
 
         planes = frustum_planes(camera, aspect)
         for model in world.models:
@@ -155,12 +172,26 @@ class SkinCulling:
             if not n or model.mesh is None:
                 continue
             table = world.table(model)
-            off = table.columns["skin_enabled"][:n] == 0
-            if not off.any():
-                continue
-            late = in_view(world, model, camera, aspect, planes=planes) & off
+            ids = world.ids(model)
+            enabled = table.columns["skin_enabled"][:n] != 0
+            skinned = np.zeros(n, bool)
+            rows = skin_rows(table)
+            if rows is ALL_ROWS:
+                skinned[:] = True
+            else:
+                skinned[rows] = True
+            skinned &= enabled
+            stale = ~(skinned | (enabled & ~self._stale_before(model, ids)))
+            late = stale & in_view(world, model, camera, aspect, planes=planes)
             if late.any():
-                world.set_skinning(world.ids(model)[late], True)
-                skin_meshes(table)
+                rows_late = np.flatnonzero(late).astype(np.int64)
+                world.set_skinning(ids[late], True)
+                due, skin_due = table.due, table.skin_due
+                table.due, table.skin_due = (n, rows_late), None  # skin exactly these rows, now
+                try:
+                    skin_meshes(table)
+                finally:
+                    table.due, table.skin_due = due, skin_due
+                stale[late] = False
                 self.missed += int(late.sum())
-
+            self._stale[id(model)] = (ids.copy(), stale)

@@ -520,7 +520,7 @@ def _play(run: Run, renderer, writer, rng: range, dt: float, aspect: float, ligh
     checking for a signal before each (``timings``: seconds per frame of each phase)."""
     reduce_rates, share_poses = max(detail["update_every"]) > 1, max(detail["share_step"]) > 0
     culling = None
-    if detail["culling"] and renderer.culling and not reduce_rates:
+    if detail["culling"] and renderer.culling:
         from .culling import SkinCulling
 
         culling = SkinCulling()

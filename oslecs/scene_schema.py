@@ -684,8 +684,8 @@ LEVEL_OF_DETAIL = Table({
                               "to this step share one sampled and blended pose; 0: each its own. Empty: no sharing",
                           unit="s", example="[0, 0.05, 0.1]"),
     "culling": boolean(True, doc="characters out of the camera's view are neither skinned nor drawn (conservative "
-                                 "bounding spheres: the frames are the same; skinning is culled only while every "
-                                 "character is posed every frame, drawing always)"),
+                                 "bounding spheres: the frames are the same; nothing is culled with directional "
+                                 "shadows)"),
 }, doc="Level of detail by distance from the camera eye, measured every frame. Update-rate optimisation "
        "(oslecs.World.set_update_rate_by_distance): characters farther away are posed less often and hold their "
        "pose in between, carried along with their placement; their clocks keep running. Pose sharing "

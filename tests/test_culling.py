@@ -18,8 +18,8 @@ def _models():
     for rel in ("gltf/khronos/CesiumMan.glb", "gltf/khronos/Fox.glb", "gltf/mixamo/Soldier.glb",
                 "gltf/quaternius/RobotExpressive.glb", "gltf/khronos/RiggedFigure.glb",
                 "md5/bob/Bob.md5mesh"):
-        out.append(pytest.param(rel, id=rel.split("/")[-1],
-                                marks=pytest.mark.skipif(not (ASSETS / rel).is_file(), reason=f"{rel} not in {ASSETS}")))
+        missing = pytest.mark.skipif(not (ASSETS / rel).is_file(), reason=f"{rel} not in {ASSETS}")
+        out.append(pytest.param(rel, id=rel.split("/")[-1], marks=missing))
     return out
 
 
@@ -167,3 +167,34 @@ def test_skin_culling_skins_the_visible_and_catches_the_late():
     culling.after(world, cam, 16 / 9)
     assert culling.missed >= 1
     assert world.table(model).columns["skin_enabled"][hidden] == 1
+
+
+@pytest.mark.parametrize("rates", [False, True], ids=["every frame", "reduced update rates"])
+def test_skin_culling_leaves_every_visible_mesh_as_without_it(rates):
+    """Twin worlds, one skinned with culling: a moving camera, characters moved every frame (some
+    jump into view), update rates 1, 2 and 3 or none; every character in view has, each frame, the
+    very mesh of the world without culling."""
+    worlds = [_crowd(n=90, seed=4) for _ in range(2)]
+    for world, _, ids in worlds:
+        if rates:
+            world.set_update_rate(ids, np.arange(len(ids)) % 3 + 1)
+        world.step(0.0)
+    culling = SkinCulling()
+    rng = np.random.default_rng(5)
+    for f in range(24):
+        cam = Camera(position=(6 * np.sin(f / 5), 2.0, 6 * np.cos(f / 5)), target=(0.0, 1.0, 0.0))
+        moves = rng.normal(0, 0.03, (90, 3)) * [1, 0, 1]
+        moves[::2] = 0.0  # half of them stand (held ones then keep their mesh without a re-skin)
+        if f % 6 == 3:
+            moves[f % 90] = -worlds[0][0].placements(worlds[0][1])[f % 90, :3, 3]  # a jump to the origin
+        for world, model, ids in worlds:
+            world.move(ids, moves)
+        culling.before(worlds[1][0], cam, 16 / 9)
+        for world, _, _ in worlds:
+            world.step(1 / 30)
+        culling.after(worlds[1][0], cam, 16 / 9)
+        (wa, ma, _), (wb, mb, _) = worlds
+        seen = in_view(wb, mb, cam, 16 / 9)
+        assert np.array_equal(wa.vertices(ma)[seen], wb.vertices(mb)[seen]), f
+        assert np.array_equal(wa.normals(ma)[seen], wb.normals(mb)[seen]), f
+    assert culling.culled > 20
