@@ -493,43 +493,45 @@ def _check_counts(**counts) -> None:
             raise ApiError(f"bench: --{name} must be >= {least}, got {value}")
 
 
+def _sizes_and_frames(args, quick_sizes, sizes, quick_frames: int, frames: int) -> tuple:
+    """A sized benchmark's ``(sizes, frames)``: the options given, else its quick or full defaults,
+    checked (sizes and frames >= 1, warm-up >= 0)."""
+    sizes = args.sizes or list(quick_sizes if args.quick else sizes)
+    frames = args.frames if args.frames is not None else (quick_frames if args.quick else frames)
+    _check_counts(sizes=(min(sizes), 1), frames=(frames, 1), warmup=(args.warmup or 0, 0))
+    return sizes, frames
+
+
+def _report(report: dict, table: str, out) -> int:
+    """Print a benchmark's table and write its JSON; the exit status."""
+    print(table)
+    _write(report, Path(out))
+    return 0
+
+
 def run_from_args(args) -> int:
     """``oslecs bench`` (the arguments of :func:`add_arguments`): run, print, write; the exit status."""
     if getattr(args, "agents", False):
-        sizes = args.sizes or ([1000] if args.quick else list(AGENT_SIZES))
-        frames = args.frames if args.frames is not None else (3 if args.quick else 20)
-        _check_counts(sizes=(min(sizes), 1), frames=(frames, 1), warmup=(args.warmup or 0, 0))
+        sizes, frames = _sizes_and_frames(args, (1000,), AGENT_SIZES, 3, 20)
         report = bench_agents(sizes, frames=frames, warmup=3 if args.warmup is None else args.warmup,
                               seed=args.seed, rvo2=not args.no_rvo2)
-        print(format_agents(report))
-        _write(report, Path(args.out or "benchmarks/results/agents.json"))
-        return 0
+        return _report(report, format_agents(report), args.out or "benchmarks/results/agents.json")
     if getattr(args, "render", False):
-        sizes = args.sizes or ([100] if args.quick else list(RENDER_SIZES))
-        frames = args.frames if args.frames is not None else (2 if args.quick else 3)
-        _check_counts(sizes=(min(sizes), 1), frames=(frames, 1), warmup=(args.warmup or 0, 0))
+        sizes, frames = _sizes_and_frames(args, (100,), RENDER_SIZES, 2, 3)
         report = bench_render(sizes, resolutions=((640, 360),) if args.quick else ((640, 360), (1280, 720)),
                               frames=frames, warmup=1 if args.warmup is None else args.warmup)
-        print(format_render(report))
-        _write(report, Path(args.out or "benchmarks/results/render.json"))
-        return 0
+        return _report(report, format_render(report), args.out or "benchmarks/results/render.json")
     if getattr(args, "feet", False):
-        sizes = args.sizes or ([200] if args.quick else list(FEET_SIZES))
-        frames = args.frames if args.frames is not None else (3 if args.quick else 30)
-        _check_counts(sizes=(min(sizes), 1), frames=(frames, 1), warmup=(args.warmup or 0, 0))
+        sizes, frames = _sizes_and_frames(args, (200,), FEET_SIZES, 3, 30)
         report = bench_feet(sizes, frames=frames, warmup=10 if args.warmup is None else args.warmup,
                             seconds=4.0 if args.quick else 12.0)
-        print(format_feet(report))
-        _write(report, Path(args.out or "benchmarks/results/feet.json"))
-        return 0
+        return _report(report, format_feet(report), args.out or "benchmarks/results/feet.json")
     if getattr(args, "propagation", False):
         frames = 60 if args.frames is None else args.frames
         _check_counts(characters=(args.characters, 1), frames=(frames, 1), warmup=(args.warmup or 0, 0))
         report = bench_propagation(args.joints, characters=args.characters, frames=frames,
                                    warmup=5 if args.warmup is None else args.warmup, seed=args.seed)
-        print(format_propagation(report))
-        _write(report, Path(args.out or "benchmarks/results/propagation.json"))
-        return 0
+        return _report(report, format_propagation(report), args.out or "benchmarks/results/propagation.json")
     quick = args.quick
     sizes = args.sizes or list(QUICK_SIZES if quick else DEFAULT_SIZES)
     frames = args.frames if args.frames is not None else (2 if quick else 20)
