@@ -9,6 +9,7 @@ import numpy as np
 
 from .agents import foot_sliding
 from .machine import machine
+from .workloads import load_asset
 
 FEET_SIZES = (1000, 10000)
 
@@ -29,18 +30,10 @@ def _characters():
     from oslecs.humanoid import humanoid
 
     out = [("procedural humanoid", humanoid(), None)]
-    try:
-        from oslecs.formats import load
-        from oslecs.scene import default_asset_roots
-
-        for root in default_asset_roots(None):
-            path = root / "gltf" / "khronos" / "CesiumMan.glb"
-            if path.is_file():
-                model = locomotion.in_place(load(path))
-                out.append(("CesiumMan", model, locomotion.gait(model, idle=None, cycles=["animation_0"])))
-                break
-    except ImportError:
-        pass
+    cesium = load_asset("gltf/khronos/CesiumMan.glb")
+    if cesium is not None:
+        model = locomotion.in_place(cesium)
+        out.append(("CesiumMan", model, locomotion.gait(model, idle=None, cycles=["animation_0"])))
     return out
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .machine import machine
+from .workloads import load_asset
 
 RENDER_SIZES = (100, 1000, 10000)
 RESOLUTIONS = ((640, 360), (1280, 720))
@@ -24,15 +25,9 @@ RESOLUTIONS = ((640, 360), (1280, 720))
 
 def _model():
     """``(name, model, clip)``: CesiumMan from the shared assets, else the procedural humanoid."""
-    from oslecs.scene import default_asset_roots
-
-    for root in default_asset_roots(None):
-        path = root / "gltf" / "khronos" / "CesiumMan.glb"
-        if path.is_file():
-            from oslecs.formats import load
-
-            model = load(path)
-            return "CesiumMan", model, next(iter(model.clips))
+    model = load_asset("gltf/khronos/CesiumMan.glb")
+    if model is not None:
+        return "CesiumMan", model, next(iter(model.clips))
     from oslecs.humanoid import humanoid
 
     return "procedural humanoid", humanoid(), "walk"

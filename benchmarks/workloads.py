@@ -10,7 +10,6 @@ ozz-animation's crowd sample.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -48,17 +47,11 @@ class Workload:
         return [g.model for g in self.groups]
 
 
-def asset_root() -> Path | None:
-    """The first asset root a scene would look in (``$OSLECS_ASSETS`` or ``../shared/assets``)
-    that is a folder, or None."""
-    return next((r for r in default_asset_roots() if r.is_dir()), None)
-
-
-def _asset(rel: str):
-    root = asset_root()
-    if root is None or not (root / rel).is_file():
-        return None
-    return load(root / rel)
+def load_asset(rel: str):
+    """The model at ``rel`` under the first asset root that holds it (as a scene resolves a model
+    path), or None."""
+    path = next((r / rel for r in default_asset_roots() if (r / rel).is_file()), None)
+    return None if path is None else load(path)
 
 
 def ozz_like_model(seed: int = 0, joints: int = OZZ_JOINTS, vertices: int = OZZ_VERTICES,
@@ -117,8 +110,8 @@ def workloads(names=None, *, model=None, clips=None, seed=0) -> list:
 
     def get(key):
         if key not in cache:
-            cache[key] = {"cesium": lambda: _asset("gltf/khronos/CesiumMan.glb"),
-                          "fox": lambda: _asset("gltf/khronos/Fox.glb"),
+            cache[key] = {"cesium": lambda: load_asset("gltf/khronos/CesiumMan.glb"),
+                          "fox": lambda: load_asset("gltf/khronos/Fox.glb"),
                           "ozz": lambda: ozz_like_model(seed)}[key]()
         return cache[key]
 

@@ -9,6 +9,7 @@ import pytest
 from scipy.interpolate import RegularGridInterpolator
 
 from benchmarks.agents import foot_sliding
+from benchmarks.feet import hills as _hills
 from oslecs import World, locomotion
 from oslecs.agents import Point
 from oslecs.errors import ApiError
@@ -20,12 +21,6 @@ from oslecs.scene import SceneError, read_scene
 from systems import feet as stage
 
 SCENES = Path(__file__).resolve().parent.parent / "scenes"
-
-
-def _hills(amplitude=0.25):
-    x = np.arange(-10, 41) * 0.5
-    gx, gz = np.meshgrid(x, x)
-    return HeightField(amplitude * np.sin(gx * 1.1) * np.cos(gz * 0.7) + 0.03 * gz, origin=(-5.0, -5.0), spacing=0.5)
 
 
 # -- the height field ---------------------------------------------------------------------------
