@@ -18,7 +18,7 @@ from numba import njit
 
 from .effects import EFFECT_JIT, EffectKind, Option, Param, local_axes, rotate_local, rotate_world
 from .errors import ApiError
-from .ik import solve_aim_chain, solve_two_bone
+from .ik import rest_bend, solve_aim_chain, solve_two_bone
 
 _DEG = math.pi / 180.0
 _TWO_PI = 2.0 * math.pi
@@ -191,15 +191,10 @@ def _two_bone_data(skeleton, joints, options):
     if m not in skeleton.descendants(u).tolist():
         raise ApiError(f"effect 'two_bone_ik': the middle joint {skeleton.names[m]!r} is not below the upper joint "
                        f"{skeleton.names[u]!r}")
-    pos = skeleton.rest_world[:, :3, 3]
-    line = pos[e] - pos[u]
-    off = (pos[m] - pos[u]) - line * ((pos[m] - pos[u]) @ line) / max(line @ line, 1e-12)
-    chain = np.linalg.norm(pos[m] - pos[u]) + np.linalg.norm(pos[e] - pos[m])
     bend = np.asarray(options["bend"], np.float64)
-    if not np.any(bend) and np.linalg.norm(off) > 1e-3 * chain:
-        bend = off  # bent at rest: bend the same way
-    elif not np.any(bend):
-        bend = np.array([0.0, 0.0, 1.0])
+    if not np.any(bend):
+        off = rest_bend(skeleton, u, m, e)
+        bend = off if off is not None else np.array([0.0, 0.0, 1.0])  # bent at rest: bend the same way
     local = np.linalg.solve(skeleton.rest_world[u, :3, :3], bend)
     out = np.zeros((3, 4))
     out[0, :3] = local / max(np.linalg.norm(local), 1e-12)

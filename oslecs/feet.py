@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike
 
 from .errors import ApiError
 from .ground import HeightField
+from .ik import rest_bend
 
 __all__ = ["FeetControl", "FeetGroup", "leg_chains"]
 
@@ -131,14 +132,6 @@ def leg_chains(model, legs=None) -> np.ndarray:
     return np.asarray(out, np.int32)
 
 
-def _bend(sk, u, m, e) -> np.ndarray:
-    pos = sk.rest_world[:, :3, 3]
-    line = pos[e] - pos[u]
-    off = (pos[m] - pos[u]) - line * ((pos[m] - pos[u]) @ line) / max(line @ line, 1e-12)
-    chain = np.linalg.norm(pos[m] - pos[u]) + np.linalg.norm(pos[e] - pos[m])
-    return off if np.linalg.norm(off) > 1e-3 * chain else np.zeros(3)
-
-
 def _leg_data(model, legs, up) -> tuple:
     """``(bend (L, 3), sole (L, 2), length (L,))`` of a model's legs; heights along ``up``, the
     model-space direction its placement turns to world +y."""
@@ -162,8 +155,8 @@ def _leg_data(model, legs, up) -> tuple:
             sole[k] = np.median(np.asarray(lows[k]), axis=0)
         else:
             sole[k] = rest[e] @ up, rest[e if t < 0 else t] @ up
-        b = _bend(sk, u, m, e)
-        if not np.any(b):
+        b = rest_bend(sk, u, m, e)
+        if b is None:
             b = fwd  # a straight leg at rest: knees bend forward
         local = np.linalg.solve(sk.rest_world[u, :3, :3], b)
         bend[k] = local / max(np.linalg.norm(local), 1e-12)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 EPS = 1e-9
@@ -212,3 +213,15 @@ def solve_aim_chain(pose, joints, shares, fx, fy, fz, tx, ty, tz, limit, weight)
         for k in range(n):
             if shares[k] != 0.0:
                 _turn_chain(pose, joints, k, _axis_angle(cx / s, cy / s, cz / s, angle * shares[k]))
+
+
+def rest_bend(skeleton, u: int, m: int, e: int):
+    """``(3,)`` model-space direction the middle joint ``m`` sits off the line from ``u`` to ``e``
+    in the rest pose (the way the chain bends at rest), or None for a chain straight at rest
+    (within 0.1% of its length)."""
+    pos = skeleton.rest_world[:, :3, 3]
+    line = pos[e] - pos[u]
+    off = (pos[m] - pos[u]) - line * ((pos[m] - pos[u]) @ line) / max(line @ line, 1e-12)
+    chain = np.linalg.norm(pos[m] - pos[u]) + np.linalg.norm(pos[e] - pos[m])
+    return off if np.linalg.norm(off) > 1e-3 * chain else None
+
