@@ -97,14 +97,15 @@ class FeetGroup:
         return len(self.entities)
 
 
-def leg_chains(model, legs=None) -> np.ndarray:
+def leg_chains(model, legs=None, profile=None) -> np.ndarray:
     """``(L, 4) int32``: (upper, lower, foot, toe or -1) of each leg; ``legs``: a list of 3 or 4
-    joint names each (default: the left and right legs of the model's humanoid profile)."""
+    joint names each (default: the left and right legs of the model's humanoid profile,
+    ``profile`` if it is already made)."""
     sk = model.skeleton
     if legs is None:
         from .profile import model_profile
 
-        roles = model_profile(model).roles
+        roles = (profile if profile is not None else model_profile(model)).roles
         out = []
         for side in ("left", "right"):
             need = [f"{side}_{r}" for r in ("upper_leg", "lower_leg", "foot")]
@@ -132,15 +133,15 @@ def leg_chains(model, legs=None) -> np.ndarray:
     return np.asarray(out, np.int32)
 
 
-def _leg_data(model, legs, up) -> tuple:
+def _leg_data(model, legs, up, forward) -> tuple:
     """``(bend (L, 3), sole (L, 2), length (L,))`` of a model's legs; heights along ``up``, the
-    model-space direction its placement turns to world +y."""
-    from .profile import model_profile
+    model-space direction its placement turns to world +y; a leg straight at rest bends its knee
+    towards ``forward``."""
     from .table import sample_world
 
     sk = model.skeleton
     up = np.asarray(up, np.float64)
-    fwd = np.asarray(model_profile(model).forward, np.float64)
+    fwd = np.asarray(forward, np.float64)
     rest = sk.rest_world[:, :3, 3]
     bend, sole, length = np.zeros((len(legs), 3)), np.zeros((len(legs), 2)), np.zeros(len(legs))
     lows = [[] for _ in legs]
@@ -207,43 +208,36 @@ class FeetControl:
             tilt = float("nan")
         if not 0.0 <= tilt <= 1.0:
             raise ApiError(f"plant_feet: tilt: expected a number from 0 to 1, got {tilt!r}")
-        chains = leg_chains(table.model, legs)
+        from .profile import model_profile
+
         old = table.feet
-        if old is not None and not np.array_equal(old.legs, chains):
-            raise ApiError("plant_feet: these characters' model plants other legs already; one set of legs per model")
+        prof = model_profile(table.model) if legs is None or old is None else None  # (made once: 20-40 ms)
+        chains = leg_chains(table.model, legs, prof)
         settings = np.tile([float(bool(lock)), tilt, float(bool(pelvis))], (len(ids), 1))
         if old is not None:
+            if not np.array_equal(old.legs, chains):
+                raise ApiError("plant_feet: these characters' model plants other legs already; one set of legs per "
+                               "model")
             have = np.isin(ids, old.entities)
             at = {int(e): k for k, e in enumerate(old.entities)}
             for k in np.flatnonzero(have):
                 old.settings[at[int(ids[k])]] = settings[k]
-            ids, rows, settings = ids[~have], rows[~have], settings[~have]
-            if not len(ids):
-                return
+            if not have.all():
+                old.extend(FeetGroup(ids[~have].astype(np.int64), rows[~have].astype(np.int64), chains, old.bend,
+                                     old.sole, old.length, old.hips_below, old.below, settings[~have]))
+            return
         sk = table.model.skeleton
-        if old is None:  # heights are measured as the stage sees them: along what the placement turns up
-            row = np.asarray(table.columns["placement"][rows[0], 1, :3], np.float64)
-            up = row / np.linalg.norm(row) if np.linalg.norm(row) > 1e-12 else np.array([0.0, 1.0, 0.0])
-            bend, sole, length = _leg_data(table.model, chains, up)
-        else:
-            bend, sole, length = old.bend, old.sole, old.length
-        if old is None:
-            from .profile import model_profile
-
-            hips = model_profile(table.model).roles.get("hips")
-            hips_below = (np.zeros(0, np.int32) if hips is None else
-                          np.concatenate([[hips], sk.descendants(hips)]).astype(np.int32))
-            own = set(chains[:, :3].reshape(-1).tolist())
-            below = sorted({int(d) for j in own for d in sk.descendants(j)} - own)
-            below = np.asarray(below, np.int32)
-        else:
-            hips_below, below = old.hips_below, old.below
-        group = FeetGroup(ids.astype(np.int64), rows.astype(np.int64), chains, bend, sole, length, hips_below, below,
-                          settings)
-        if old is None:
-            table.feet = group
-        else:
-            old.extend(group)
+        # heights are measured as the stage sees them: along what the placement turns up
+        row = np.asarray(table.columns["placement"][rows[0], 1, :3], np.float64)
+        up = row / np.linalg.norm(row) if np.linalg.norm(row) > 1e-12 else np.array([0.0, 1.0, 0.0])
+        bend, sole, length = _leg_data(table.model, chains, up, prof.forward)
+        hips = prof.roles.get("hips")
+        hips_below = (np.zeros(0, np.int32) if hips is None else
+                      np.concatenate([[hips], sk.descendants(hips)]).astype(np.int32))
+        own = set(chains[:, :3].reshape(-1).tolist())
+        below = np.asarray(sorted({int(d) for j in own for d in sk.descendants(j)} - own), np.int32)
+        table.feet = FeetGroup(ids.astype(np.int64), rows.astype(np.int64), chains, bend, sole, length, hips_below,
+                               below, settings)
 
     def stop_planting_feet(self, ids: ArrayLike) -> None:
         """Stop planting the feet of ``ids`` (their legs play as animated from the next step)."""

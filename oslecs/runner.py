@@ -169,20 +169,19 @@ def _ground(run: Run) -> None:
 def _plant_feet(run: Run, g: dict, model, ids: np.ndarray) -> None:
     """``[crowd.feet]``: plant the group's feet (by "auto": agents with a gait, or over a height field,
     where the model's legs are found)."""
-    from .feet import leg_chains
-
     feet = g["feet"]
     plant = feet["plant"]
-    if plant == "auto":
+    auto = plant == "auto"
+    if auto:
         moving = g["agents"] is not None and getattr(run.world.table(model), "gait", None) is not None
         plant = moving or run.scene.ground is not None
-        if plant and not feet["legs"]:
-            try:
-                leg_chains(model)
-            except ApiError:
-                plant = False  # not a humanoid's legs: "auto" leaves them be
     if plant:
-        run.world.plant_feet(ids, lock=feet["lock"], tilt=feet["tilt"], pelvis=feet["pelvis"], legs=feet["legs"])
+        try:
+            run.world.plant_feet(ids, lock=feet["lock"], tilt=feet["tilt"], pelvis=feet["pelvis"], legs=feet["legs"])
+        except ApiError:
+            if not (auto and not feet["legs"]):
+                raise
+            # no humanoid legs found: "auto" leaves them be
 
 
 def _make_agents(run: Run, gi: int, g: dict, ids: np.ndarray, seed: int, keys: np.ndarray) -> None:
