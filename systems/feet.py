@@ -93,7 +93,7 @@ def plant_feet(table, dt: float = 0.0) -> None:
     members = group.members_all if due_rows(table) is ALL_ROWS else group.members_all[due[group.rows] != 0]
     if not len(members):
         return
-    h, x0, z0, inv = ground_arrays(getattr(table, "ground", None))
+    h, x0, z0, inv = ground_arrays(table.ground)
     _plant(members, group.rows, group.legs, group.bend, group.sole, group.length, group.hips_below, group.below,
            group.settings, group.lock, group.weight, group.state, group.target, group.prev, group.last, group.pelvis,
            float(table.time), h, x0, z0, inv, table.runtime.parents, placement, lt, lr, ls, model)
