@@ -67,7 +67,7 @@ def _frame_kernel(bounds, rows0, rows1, singles, dt, clip, layer_time, speed, mo
                ref_r, ref_s, rest_t, rest_r, rest_s, threshold, local_t, local_r, local_s)
         _fk(rows, parents, local_t, local_r, local_s, placement, posed, model)
         _skin(model, rows, singles[c], 1, palette_joints, inverse_bind, bind_positions, bind_normals, skin_count,
-              skin_visit, skin_joints, skin_weights, scratch[c: c + 1], vertices, normals, stream)
+              skin_visit, skin_joints, skin_weights, scratch[c: c + 1], vertices, normals, stream, 3 * bind_positions.shape[0], 0)
 
 
 def _arguments(table) -> tuple:

@@ -13,8 +13,8 @@ uploaded or drawn.
 (``[level_of_detail] culling``: characters out of view this frame keep their last mesh,
 :meth:`oslecs.World.set_skinning`). A run decides before the step, from the previous frame's
 joints, with a margin of twice each character's last move, and re-skins at once the few that
-turn out to be visible with a mesh that is not of their current pose (:class:`SkinCulling`; with
-reduced update rates too).
+turn out to be visible with a mesh that is not of their current pose (:class:`ViewDetail`; with
+reduced update rates too). The same class picks each character's mesh level (:mod:`oslecs.lod`).
 """
 
 from __future__ import annotations
@@ -25,7 +25,9 @@ from functools import lru_cache
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["frustum_planes", "in_view", "skin_reach", "spheres"]
+from .lod import choose_levels
+
+__all__ = ["frustum_planes", "in_view", "skin_reach", "spheres", "ViewDetail"]
 
 #: Relative slack added to every sphere (float32 joints, the rasteriser's edge rules).
 SLACK = 0.02
@@ -61,19 +63,19 @@ def skin_reach(model) -> float:
     return _reach(model)
 
 
-def spheres(world, model) -> tuple:
+def spheres(world, model, *, scales: bool = False) -> tuple:
     """``(centres (n, 3), radii (n,))`` world-space bounding spheres of ``model``'s characters (in
     row order) from their current joints (those the mesh uses): the joints' box centre, out to the
     farthest joint plus :func:`skin_reach` times the largest scale among those joints (one
-    parallel kernel over the rows)."""
+    parallel kernel over the rows); with ``scales``, that scale ``(n,)`` as well."""
     m = world.joint_world_matrices(model)
     n = len(m)
     if n == 0:
-        return np.zeros((0, 3)), np.zeros(0)
+        return (np.zeros((0, 3)), np.zeros(0)) + ((np.zeros(0),) if scales else ())
     palette = _palette(model, m.shape[1])  # cached per model
-    centre, radius = np.empty((n, 3)), np.empty(n)
-    _spheres(m, palette, skin_reach(model) * (1.0 + SLACK), 1.0 + SLACK, centre, radius)
-    return centre, radius
+    centre, radius, scale = np.empty((n, 3)), np.empty(n), np.empty(n)
+    _spheres(m, palette, skin_reach(model) * (1.0 + SLACK), 1.0 + SLACK, centre, radius, scale)
+    return (centre, radius, scale) if scales else (centre, radius)
 
 
 @lru_cache(maxsize=64)
@@ -85,7 +87,7 @@ def _palette(model, joints: int) -> np.ndarray:
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def _spheres(m, palette, reach, slack, centre, radius):
+def _spheres(m, palette, reach, slack, centre, radius, scale):
     for i in prange(m.shape[0]):
         lo0 = lo1 = lo2 = np.inf
         hi0 = hi1 = hi2 = -np.inf
@@ -106,6 +108,7 @@ def _spheres(m, palette, reach, slack, centre, radius):
             r2 = max(r2, dx * dx + dy * dy + dz * dz)
         centre[i, 0], centre[i, 1], centre[i, 2] = cx, cy, cz
         radius[i] = math.sqrt(r2) * slack + reach * math.sqrt(scale2)
+        scale[i] = math.sqrt(scale2)
 
 
 def in_view(world, model, camera, aspect: float, *, margin=0.0, planes=None, bounds=None) -> np.ndarray:
@@ -120,47 +123,78 @@ def in_view(world, model, camera, aspect: float, *, margin=0.0, planes=None, bou
     return np.all(dist >= -(radius + np.asarray(margin, np.float64))[:, None], axis=1)
 
 
-class SkinCulling:
-    """A run's skinning culled to what the camera may see (:mod:`oslecs.runner`): :meth:`before`
-    a step turns skinning off for the characters out of view, :meth:`after` it re-skins at once
-    any that turned out visible with a mesh that is not of their current pose.
+class ViewDetail:
+    """A run's skinning fitted to one camera (:mod:`oslecs.runner`, the render benchmark):
+    :meth:`before` a step turns skinning off for the characters out of view (``culling``) and
+    picks each character's mesh level from the pixels its mesh's error would cover
+    (``pixel_error``: :func:`oslecs.lod.choose_levels`, for models with levels); :meth:`after` it
+    re-skins at once any visible character whose mesh, at its level, is not of its current pose.
 
     A mesh is current when the character was skinned at this step, or was left alone by it (held
-    at a reduced update rate, not moved) with a mesh that was current before; a character whose
-    skinning was off at a step is taken to have an old mesh from then on until it is skinned
-    again (conservative: a held character culled while it did not move is re-skinned needlessly)."""
+    at a reduced update rate, not moved) with a mesh that was current before at the same level; a
+    character whose skinning was off at a step, or whose level changed, is taken to have an old
+    mesh from then on until it is skinned again (conservative: a held character culled while it did
+    not move is re-skinned needlessly).
 
-    def __init__(self):
+    Parameters
+    ----------
+    culling : bool
+        Skip the skinning of characters out of view.
+    pixel_error : float or None
+        Largest projected error of a mesh level, in pixels of a frame ``height`` pixels high;
+        None: every character at the full mesh.
+    height : int
+        The frame's height in pixels (with ``pixel_error``).
+    """
+
+    def __init__(self, culling: bool = True, pixel_error: float | None = None, height: int = 720):
+        self.culling = bool(culling)
+        self.pixel_error = None if pixel_error is None else float(pixel_error)
+        self.height = int(height)
         self._centres = {}  # id(model) -> (n, 3) sphere centres at the last step
         self._stale = {}  # id(model) -> (entity ids (n,), mesh not of the current pose (n,) bool)
+        self._levels = {}  # id(model) -> (entity ids (n,), level at the last step (n,))
         self.culled = 0  # characters not skinned, last step
         self.missed = 0  # characters re-skinned after a step, over the run
+        self.level_counts = {}  # model name -> characters at each level, last step
 
     def before(self, world, camera, aspect: float) -> None:
         planes = frustum_planes(camera, aspect)
         self.culled = 0
+        self.level_counts = {}
+        view = camera.view_matrix()
+        focal = 0.5 * self.height / math.tan(math.radians(float(camera.yfov_deg)) / 2)
         for model in world.models:
             n = world.count(model)
             if not n or model.mesh is None:
                 continue
-            centre, radius = spheres(world, model)
-            last = self._centres.get(id(model))
-            # twice each one's last move (or its radius, not knowing it): it moves about as much again
-            margin = 2.0 * np.linalg.norm(centre - last, axis=1) if last is not None and len(last) == n else radius
-            self._centres[id(model)] = centre
-            seen = in_view(world, model, camera, aspect, margin=margin, planes=planes, bounds=(centre, radius))
-            world.set_skinning(world.ids(model), seen)
-            self.culled += int(n - seen.sum())
+            centre, radius, scale = spheres(world, model, scales=True)
+            if self.culling:
+                last = self._centres.get(id(model))
+                # twice each one's last move (or its radius, not knowing it): it moves about as much again
+                margin = 2.0 * np.linalg.norm(centre - last, axis=1) if last is not None and len(last) == n else radius
+                self._centres[id(model)] = centre
+                seen = in_view(world, model, camera, aspect, margin=margin, planes=planes, bounds=(centre, radius))
+                world.set_skinning(world.ids(model), seen)
+                self.culled += int(n - seen.sum())
+            rt = world.table(model).runtime
+            if self.pixel_error is not None and rt.levels:
+                depth = np.maximum(-(centre @ view[2, :3] + view[2, 3]) - radius, float(camera.znear))
+                per_unit = focal * scale * _bind_scale(model) / depth
+                ids = world.ids(model)
+                levels = choose_levels(rt.level_errors, per_unit, world.mesh_levels(model), self.pixel_error)
+                world.set_mesh_level(ids, levels)
+                self.level_counts[model.name] = np.bincount(levels, minlength=len(rt.levels) + 1).tolist()
 
-    def _stale_before(self, model, ids) -> np.ndarray:
-        known = self._stale.get(id(model))
+    def _known(self, store, model, ids, missing) -> np.ndarray:
+        known = store.get(id(model))
         if known is None:
-            return np.zeros(len(ids), bool)  # every mesh was made by full skinning so far
+            return np.full(len(ids), missing)
         old_ids, old = known
         if len(old_ids) == len(ids) and np.array_equal(old_ids, ids):
             return old
         at = {int(e): k for k, e in enumerate(old_ids)}
-        return np.array([old[at[int(e)]] if int(e) in at else True for e in ids], bool)
+        return np.array([old[at[int(e)]] if int(e) in at else missing for e in ids], old.dtype)
 
     def after(self, world, camera, aspect: float) -> None:
         from systems.skinning import skin_meshes
@@ -174,6 +208,7 @@ class SkinCulling:
             table = world.table(model)
             ids = world.ids(model)
             enabled = table.columns["skin_enabled"][:n] != 0
+            level = table.columns["mesh_level"][:n].copy()
             skinned = np.zeros(n, bool)
             rows = skin_rows(table)
             if rows is ALL_ROWS:
@@ -181,7 +216,8 @@ class SkinCulling:
             else:
                 skinned[rows] = True
             skinned &= enabled
-            stale = ~(skinned | (enabled & ~self._stale_before(model, ids)))
+            moved = self._known(self._levels, model, ids, -1) != level  # a new level: its mesh is old
+            stale = ~(skinned | (enabled & ~moved & ~self._known(self._stale, model, ids, False)))
             late = stale & in_view(world, model, camera, aspect, planes=planes)
             if late.any():
                 rows_late = np.flatnonzero(late).astype(np.int64)
@@ -195,3 +231,11 @@ class SkinCulling:
                 stale[late] = False
                 self.missed += int(late.sum())
             self._stale[id(model)] = (ids.copy(), stale)
+            self._levels[id(model)] = (ids.copy(), level)
+
+
+@lru_cache(maxsize=64)
+def _bind_scale(model) -> float:
+    """The largest scale of the mesh's inverse bind matrices: bind-pose units to a joint's."""
+    inv = np.asarray(model.mesh.palette_inverse_bind, np.float64)[:, :3, :3]
+    return float(np.sqrt(np.max(np.sum(inv ** 2, axis=1)))) if len(inv) else 1.0

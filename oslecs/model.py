@@ -475,6 +475,9 @@ class Model:
         Path the model was loaded from.
     metadata : mapping
         Format-specific extras (frame time of a BVH, the md5 command line, ...).
+    levels : tuple of oslecs.lod.MeshLevel
+        Simplified meshes, finest first, for distant characters (:func:`oslecs.lod.with_mesh_levels`);
+        empty: the full mesh only.
     """
 
     name: str
@@ -485,6 +488,7 @@ class Model:
     up_axis: str = "+Y"
     source: str = ""
     metadata: Mapping = field(default_factory=dict)
+    levels: tuple = ()
 
     def __post_init__(self):
         clips = dict(self.clips)
@@ -496,6 +500,10 @@ class Model:
             raise ValueError(f"mesh palette names joint {int(pj.max())}, outside the skeleton")
         object.__setattr__(self, "clips", MappingProxyType(clips))
         object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
+        object.__setattr__(self, "levels", tuple(self.levels))
+        for level in self.levels:
+            if level.mesh.palette_joints.shape != pj.shape or np.any(level.mesh.palette_joints != pj):
+                raise ValueError(f"model {self.name!r}: a mesh level's palette is not the mesh's")
 
     def clip(self, name: str) -> Clip:
         """The clip called ``name``; the error lists the clips there are."""

@@ -1,8 +1,9 @@
 """Offscreen rendering of a World's crowds (pyrender over EGL): skinned vertices streamed into shared GL buffers.
 
-Every model of a world is one batch: its posed positions and normals for all characters are
-copied each frame, straight from the world's ``(N, V, 3)`` arrays, into two vertex buffers that
-every primitive (material) of the model shares; each primitive is one pyrender primitive whose
+Every model of a world is one batch per mesh level (:mod:`oslecs.lod`; one for a model without
+levels): the posed positions and normals of the characters at that level are copied each frame,
+straight from the world's ``(N, V, 3)`` arrays, into two vertex buffers that every primitive
+(material) of the level shares; each primitive is one pyrender primitive whose
 index buffer repeats its triangles for every character slot, so a model costs one draw call per
 material whatever the crowd size. Buffers are only re-created when a model's crowd outgrows
 their capacity; per-character colours (vertex colours times tints) are rewritten only for rows
@@ -57,6 +58,11 @@ def _contacts(world, model, palette) -> tuple:
     lift = np.maximum(lo, 0.0) - 0.1 * height
     alpha = _BLOB_ALPHA * np.clip(1.0 - np.maximum(lift, 0.0) / (0.5 * height), 0.0, 1.0)
     return centre, radius, alpha, height, joints
+
+
+def _palette(model) -> np.ndarray:
+    """The joints that deform ``model``'s mesh (where its contact shadow is)."""
+    return np.unique(model.mesh.palette_joints) if model.mesh is not None else np.zeros(0, np.int32)
 
 
 def _light_pose(direction) -> np.ndarray:
@@ -134,7 +140,7 @@ class Renderer:
         self._ground_size = None if ground_size is None else float(ground_size)
         self._platform = None
         self._gl = None
-        self._batches = {}  # id(model) -> ModelBatch
+        self._batches = {}  # (id(model), mesh level) -> ModelBatch
         self._materials = {}  # (id(material), textured) -> (material, pyrender material)
         self._textures = {}  # id(texture) -> (texture, pyrender.Texture or None)
         self._tints = {}  # id(model) -> (model, sorted entity ids (k,) int64, rgb (k, 3) float32)
@@ -261,12 +267,15 @@ class Renderer:
             batch.release()
         self._batches = {}
 
-    def render(self, world: World, camera: Camera, lights: list | None = None) -> np.ndarray:
+    def render(self, world: World, camera: Camera, lights: list | None = None, *,
+               characters: bool = True) -> np.ndarray:
         """The frame of ``world`` seen by ``camera``: ``(height, width, 3) uint8``, row 0 at the top.
 
         ``lights``: a sequence of :class:`DirectionalLight`, :class:`PointLight` and
         :class:`AmbientLight` (at most 4 of each kind); None is :data:`DEFAULT_LIGHTS`.
         The same world state gives the same frame, bit for bit, on the same machine.
+        ``characters=False``: the frame without the characters and their shadows (the ground
+        placed as with them), e.g. to find their silhouettes.
         """
         if self._platform is None:
             raise ApiError("render: this Renderer has been closed")
@@ -285,43 +294,63 @@ class Renderer:
         want_feet = self.shadows != "none" or (self._ground_node is not None and self._ground_size is None)
         for model in world.models:
             n = world.count(model)
-            batch = self._batches.get(id(model))
-            if batch is not None and batch.model is not model:
-                self._drop(id(model))
-                batch = None
-            if n == 0 and batch is None:
-                continue
-            if batch is None or n > batch.capacity:
-                if batch is not None:
-                    self._drop(id(model))
-                batch = ModelBatch(model, capacity(n), self._material)
-                if batch.mesh is not None:
-                    batch.node = self._scene.add(batch.mesh)
-                self._batches[id(model)] = batch
-                rebuilt += 1
-            live.add(id(model))
             rows = None
             if self.culling and n:
                 seen = in_view(world, model, camera, self.width / self.height, planes=planes)
                 if not seen.all():
                     rows = np.flatnonzero(seen)
                     culled += n - len(rows)
-            batch.stream(world, rows)
-            if n:
-                tints = self._row_tints(model, world.ids(model))
-                batch.update_colors(tints if rows is None else tints[rows])
-                if want_feet and len(batch.palette):
-                    centre, radius, alpha, height, joints = _contacts(world, model, batch.palette)
-                    feet.append((centre, radius, alpha))
-                    heights.append(float(np.median(height)))
-                    lo, hi = joints.min(axis=(0, 1)), joints.max(axis=(0, 1))
-                    pad = 0.3 * float(height.max())
-                    bounds.append((lo - pad, hi + pad))
+            parts = [rows]  # the rows drawn at each mesh level (None: every row)
+            if model.levels:
+                level = world.mesh_levels(model) if n else np.zeros(0, np.int8)
+                if level.any():
+                    drawn = np.arange(n) if rows is None else rows
+                    at = level[drawn]
+                    parts = [drawn[at == k] for k in range(len(model.levels) + 1)]
+                else:  # the other levels' batches are kept, hidden
+                    parts += [np.zeros(0, np.int64)] * len(model.levels)
+            tints = self._row_tints(model, world.ids(model)) if n else None
+            drew = []
+            for k, part in enumerate(parts):
+                key = (id(model), k)
+                batch = self._batches.get(key)
+                if batch is not None and batch.model is not model:
+                    self._drop(key)
+                    batch = None
+                m = n if part is None else len(part)
+                if m == 0 and batch is None:
+                    continue
+                if batch is None or m > batch.capacity:
+                    if batch is not None:
+                        self._drop(key)
+                    batch = ModelBatch(model, capacity(m), self._material, level=k)
+                    if batch.mesh is not None:
+                        batch.node = self._scene.add(batch.mesh)
+                    self._batches[key] = batch
+                    rebuilt += 1
+                live.add(key)
+                batch.stream(world, part)
+                if m:
+                    batch.update_colors(tints if part is None else tints[part])
+                drew.append(batch)
+            palette = _palette(model)
+            if n and want_feet and len(palette):
+                centre, radius, alpha, height, joints = _contacts(world, model, palette)
+                feet.append((centre, radius, alpha))
+                heights.append(float(np.median(height)))
+                lo, hi = joints.min(axis=(0, 1)), joints.max(axis=(0, 1))
+                pad = 0.3 * float(height.max())
+                bounds.append((lo - pad, hi + pad))
+                for batch in drew:
                     batch.set_bounds(lo - pad, hi + pad)
         for key in set(self._batches) - live:
             self._drop(key)
         self._place_ground(bounds, heights)
-        self._stream_contacts(feet)
+        self._stream_contacts(feet if characters else [])
+        if not characters:
+            for batch in self._batches.values():
+                if batch.mesh is not None:
+                    batch.mesh.is_visible = False
         flags = RenderFlags.OFFSCREEN
         if self.shadows == "directional":
             flags |= RenderFlags.SHADOWS_DIRECTIONAL

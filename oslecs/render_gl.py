@@ -242,9 +242,10 @@ def capacity(n: int) -> int:
 class ModelBatch:
     """The GL buffers and pyrender mesh of one model's crowd (``capacity`` character slots)."""
 
-    def __init__(self, model: Model, capacity: int, materials):
-        mesh = model.mesh
+    def __init__(self, model: Model, capacity: int, materials, level: int = 0):
+        mesh = model.mesh if level == 0 else model.levels[level - 1].mesh
         self.model = model
+        self.level = level
         self.capacity = capacity
         self.num_vertices = v = mesh.num_vertices
         self.palette = np.unique(mesh.palette_joints)
@@ -290,18 +291,19 @@ class ModelBatch:
         self.node = None
 
     def stream(self, world, rows=None) -> int:
-        """Upload this frame's posed vertices and normals, of every character or of the table rows
-        ``rows`` (ascending: the drawn ones, in their order); returns the number drawn."""
+        """Upload this frame's posed vertices and normals at the batch's mesh level, of every
+        character or of the table rows ``rows`` (ascending: the drawn ones, in their order); returns
+        the number drawn."""
         if rows is None:
             n = world.count(self.model)
             if n:
-                _write(self.vbo_pos, world.vertices(self.model))
-                _write(self.vbo_nrm, world.normals(self.model))
+                _write(self.vbo_pos, world.level_vertices(self.model, self.level))
+                _write(self.vbo_nrm, world.level_normals(self.model, self.level))
         else:
             n = len(rows)
             if n:
-                _write(self.vbo_pos, world.vertices(self.model)[rows])
-                _write(self.vbo_nrm, world.normals(self.model)[rows])
+                _write(self.vbo_pos, world.level_vertices(self.model, self.level)[rows])
+                _write(self.vbo_nrm, world.level_normals(self.model, self.level)[rows])
         for prim, t in zip(self.primitives, self.tri_count):
             prim.draw_prefix(n * t)
         if self.mesh is not None:

@@ -390,7 +390,7 @@ def memory_estimate(scene: Scene, *, resolution: tuple[int, int] | None = None, 
         cap = 16
         while cap < n:
             cap *= 2
-        each = row_bytes(layers[name], j, v)
+        each = row_bytes(layers[name], j, v, sum(level.mesh.num_vertices for level in model.levels))
         parts.append((f"{n:,} characters of model {name!r} ({format_bytes(each)} each)", cap * each))
         slot = v * (3 + 3 + 4 + 4 + (2 if model.mesh.uvs is not None else 0)) * 4 + t * 3 * (8 + 4)
         parts.append((f"the renderer's buffers for model {name!r}", capacity(n) * slot))
@@ -519,10 +519,12 @@ def _play(run: Run, renderer, writer, rng: range, dt: float, aspect: float, ligh
     checking for a signal before each (``timings``: seconds per frame of each phase)."""
     reduce_rates, share_poses = max(detail["update_every"]) > 1, max(detail["share_step"]) > 0
     culling = None
-    if detail["culling"] and renderer.culling:
-        from .culling import SkinCulling
+    levels = detail["mesh_levels"] and any(model.levels for model in run.scene.models.values())
+    if (detail["culling"] and renderer.culling) or levels:
+        from .culling import ViewDetail
 
-        culling = SkinCulling()
+        culling = ViewDetail(culling=detail["culling"] and renderer.culling,
+                             pixel_error=detail["pixel_error"] if levels else None, height=renderer.height)
     for f in range(rng.stop):
         interrupts.check()
         t0 = _time.perf_counter()

@@ -34,6 +34,10 @@ class ModelRuntime:
         the same influences with the zero weights left out (:func:`systems.skinning.compact_influences`)
     skin_visit : (V,) int32, the order a block of characters visits the vertices in
         (:func:`systems.skinning.visit_order`)
+    levels : tuple of LevelSkin, the skinning arrays of each mesh level (:mod:`oslecs.lod`)
+    level_offsets : (L,) int64, where each level's vertices start in a row's ``level_vertices``
+    num_level_vertices : int, their sum
+    level_errors : (L + 1,) float64, each level's error (0 for the full mesh; ascending)
     """
 
     def __init__(self, model: Model):
@@ -81,6 +85,12 @@ class ModelRuntime:
         self.num_vertices = mesh.num_vertices
         self.num_palette = len(self.palette_joints)
         self.primitive_ranges = tuple((p.vertex_start, p.vertex_start + p.vertex_count) for p in mesh.primitives)
+        self.levels = tuple(LevelSkin(level.mesh) for level in model.levels)
+        counts = [level.num_vertices for level in self.levels]
+        self.level_offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64) if counts else \
+            np.zeros(0, np.int64)
+        self.num_level_vertices = int(sum(counts))
+        self.level_errors = np.maximum.accumulate(np.array([0.0] + [lv.error for lv in model.levels]))
         # Masks used by this model's layers: (M, J) per-joint weights, grown by mask_id().
         self.masks = np.zeros((0, j), np.float32)
         self._mask_rows = {}
@@ -135,3 +145,15 @@ class ModelRuntime:
         except (KeyError, TypeError):
             raise KeyError(f"model {self.model.name!r} has no clip {name!r}; its clips: "
                            f"{', '.join(self.clip_names) or '(none)'}") from None
+
+
+class LevelSkin:
+    """The skinning arrays of one mesh level (as :class:`ModelRuntime`'s for the full mesh)."""
+
+    def __init__(self, mesh):
+        self.bind_positions = np.ascontiguousarray(mesh.positions)
+        self.bind_normals = np.ascontiguousarray(mesh.normals)
+        self.skin_count, self.skin_joints, self.skin_weights = compact_influences(mesh.influence_joints,
+                                                                                   mesh.influence_weights)
+        self.skin_visit = visit_order(self.skin_count)
+        self.num_vertices = mesh.num_vertices

@@ -269,6 +269,11 @@ def _resolve(scene: Scene, problems: list, assets, load_models: bool) -> None:
             model = _retextured(model, spec["texture"]) if spec.get("texture") else model
             for k, rt in enumerate(spec.get("retarget") or []):
                 model = _retargeted(model, rt, f"models.{name}.retarget[{k}]", scene, roots, problems)
+            levels = data["level_of_detail"]["mesh_levels"]
+            if levels:
+                from .lod import with_mesh_levels
+
+                model = with_mesh_levels(model, levels)
             scene.models[name] = model
     for k, plugin in enumerate(data["scene"]["effects"]):
         _load_effect_plugin(scene, plugin, f"scene.effects[{k}]", problems)

@@ -686,6 +686,14 @@ LEVEL_OF_DETAIL = Table({
     "culling": boolean(True, doc="characters out of the camera's view are neither skinned nor drawn (conservative "
                                  "bounding spheres: the frames are the same; nothing is culled with directional "
                                  "shadows)"),
+    "mesh_levels": number(4, integer=True, low=0, high=6,
+                          doc="simplified meshes made for each model at load time (each with half the triangles "
+                              "of the one before, cached on disk: oslecs.lod); a character is skinned and drawn at "
+                              "the coarsest level whose error stays under pixel_error on screen. 0: full detail "
+                              "only"),
+    "pixel_error": number(1.0, low=0.05, high=20,
+                          doc="largest distance, in pixels of the output frame, between a character's mesh level "
+                              "and its full mesh (an upper bound measured on the bind pose)", unit="px"),
 }, doc="Level of detail by distance from the camera eye, measured every frame. Update-rate optimisation "
        "(oslecs.World.set_update_rate_by_distance): characters farther away are posed less often and hold their "
        "pose in between, carried along with their placement; their clocks keep running. Pose sharing "

@@ -62,11 +62,12 @@ class Table:
     @property
     def nbytes(self) -> int:
         """Bytes of the table's columns (every row of its capacity)."""
-        return self.capacity * row_bytes(self.layers, self.runtime.num_joints, self.runtime.num_vertices)
+        rt = self.runtime
+        return self.capacity * row_bytes(self.layers, rt.num_joints, rt.num_vertices, rt.num_level_vertices)
 
     def _specs(self, layers: int) -> dict:
         rt = self.runtime
-        return column_specs(layers, rt.num_joints, rt.num_vertices)
+        return column_specs(layers, rt.num_joints, rt.num_vertices, rt.num_level_vertices)
 
     def _allocate(self, capacity: int, layers: int) -> dict:
         # np.zeros: pages of unused capacity stay uncommitted; only non-zero initial values are written
@@ -94,7 +95,7 @@ class Table:
             raise ApiError(f"layer {layers - 1}: at most {MAX_LAYERS} layers per character (0 to {MAX_LAYERS - 1})")
         if self.budget is not None:
             rt = self.runtime
-            each = row_bytes(layers, rt.num_joints, rt.num_vertices)
+            each = row_bytes(layers, rt.num_joints, rt.num_vertices, rt.num_level_vertices)
             self.budget.check(capacity * each, f"{capacity:,} characters of {self.model.name!r} ({format_bytes(each)} "
                                                f"each, {layers} layers)")
         new = self._allocate(capacity, layers)
@@ -173,7 +174,7 @@ def skeleton_only(model: Model) -> Model:
     mesh = SkinnedMesh(positions=np.zeros((1, 3)), normals=np.array([[0.0, 1.0, 0.0]]),
                        influence_joints=np.zeros((1, 1)), influence_weights=np.ones((1, 1)),
                        palette_joints=np.zeros(1), palette_inverse_bind=np.eye(4)[None])
-    return dataclasses.replace(model, mesh=mesh, metadata={})
+    return dataclasses.replace(model, mesh=mesh, metadata={}, levels=())
 
 
 def sample_world(model: Model, clip: str, times: ArrayLike) -> np.ndarray:

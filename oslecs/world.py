@@ -273,6 +273,31 @@ class World(LayerControl, AttachmentControl, AgentControl, FeetControl):
         ids = self._check_ids(ids)
         self._set_per_character(ids, "skin_enabled", np.broadcast_to(np.asarray(enabled, dtype=bool), ids.shape))
 
+    def set_mesh_level(self, ids: ArrayLike, level: ArrayLike) -> None:
+        """Skin and draw characters at mesh level ``level`` (0: the full mesh; k: the model's
+        ``levels[k - 1]``, :func:`oslecs.lod.with_mesh_levels`), an integer or one per id; a level
+        past a character's model's last is that last one.
+
+        A character at level k > 0 is skinned into :meth:`level_vertices` ``(model, k)`` from its
+        next step on; its other levels keep the meshes they last had. With every character at 0
+        (the default) results are exactly those of a world that never used this.
+        """
+        ids = self._check_ids(ids)
+        values = self._numbers(ids, level, "level", "whole numbers >= 0")
+        if np.any(values != np.round(values)) or np.any(values < 0):
+            raise ApiError(f"level: expected whole numbers >= 0, got {level!r}")
+        values = values.astype(np.int64)
+        slots = self._entities.slot[ids]
+        for t in np.unique(slots):
+            table = self._table_list[int(t)]
+            top = len(table.runtime.levels)
+            values[slots == t] = np.minimum(values[slots == t], top)
+        self._set_per_character(ids, "mesh_level", values.astype(np.int8))
+
+    def mesh_levels(self, model: Model) -> np.ndarray:
+        """``(N,) int8``: the mesh level each of ``model``'s characters is skinned at (:meth:`set_mesh_level`)."""
+        return self._column(model, "mesh_level")
+
     def set_update_rate(self, ids: ArrayLike, every: ArrayLike) -> None:
         """Animate characters only every ``every``-th frame (update-rate optimisation, e.g. for far
         or off-screen characters); ``every`` is an integer >= 1 or one per id (1: every frame).
@@ -392,6 +417,24 @@ class World(LayerControl, AttachmentControl, AgentControl, FeetControl):
     def normals(self, model: Model) -> np.ndarray:
         """``(N, V, 3) float32`` posed unit normals."""
         return self._column(model, "normals")
+
+    def level_vertices(self, model: Model, level: int) -> np.ndarray:
+        """``(N, V_k, 3) float32`` posed vertices of mesh level ``level`` (0: :meth:`vertices`),
+        current for the characters skinned at that level (:meth:`set_mesh_level`)."""
+        return self._level_column(model, level, "vertices")
+
+    def level_normals(self, model: Model, level: int) -> np.ndarray:
+        """``(N, V_k, 3) float32`` posed unit normals of mesh level ``level`` (0: :meth:`normals`)."""
+        return self._level_column(model, level, "normals")
+
+    def _level_column(self, model, level, name):
+        if level == 0:
+            return self._column(model, name)
+        rt = self.table(model).runtime
+        if isinstance(level, bool) or not isinstance(level, (int, np.integer)) or not 0 < level <= len(rt.levels):
+            raise ApiError(f"level: {model.name!r} has mesh levels 0 to {len(rt.levels)}, got {level!r}")
+        start = int(rt.level_offsets[level - 1])
+        return self._column(model, "level_" + name)[:, start:start + rt.levels[level - 1].num_vertices]
 
     # -- helpers -----------------------------------------------------------------------------
     def _set_per_character(self, ids, column: str, values) -> list:

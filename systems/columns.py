@@ -8,10 +8,11 @@ from operator import is_
 import numpy as np
 
 
-def column_specs(layers: int, joints: int, vertices: int) -> dict:
+def column_specs(layers: int, joints: int, vertices: int, level_vertices: int = 0) -> dict:
     """name -> (shape after the instance axis, dtype, initial value; None: identity matrix). The
-    skinning palette has no column: the skinning kernel keeps it in its scratch."""
-    j, v = joints, vertices
+    skinning palette has no column: the skinning kernel keeps it in its scratch. ``level_vertices``:
+    the vertices of the model's mesh levels, all together (:mod:`oslecs.lod`)."""
+    j, v, lv = joints, vertices, level_vertices
     return {
         # clock and layers
         "layer_clip": ((layers,), np.int32, -1),
@@ -47,6 +48,11 @@ def column_specs(layers: int, joints: int, vertices: int) -> dict:
         "skin_enabled": ((), np.int8, 1),  # 0: not drawn, keep the last skinned mesh (skinning skipped)
         "vertices": ((v, 3), np.float32, 0.0),
         "normals": ((v, 3), np.float32, 0.0),
+        # mesh levels (oslecs.lod): the level a row is skinned and drawn at (0: the full mesh), and the
+        # meshes of levels 1, 2, ... one after the other (runtime.level_offsets)
+        "mesh_level": ((), np.int8, 0),
+        "level_vertices": ((lv, 3), np.float32, 0.0),
+        "level_normals": ((lv, 3), np.float32, 0.0),
     }
 
 
@@ -100,11 +106,11 @@ def aligned_zeros(shape, dtype, align: int = ALIGN) -> np.ndarray:
 
 
 @lru_cache(maxsize=256)
-def _checks(layers: int, joints: int, vertices: int) -> dict:
+def _checks(layers: int, joints: int, vertices: int, level_vertices: int) -> dict:
     """name -> (shape, dtype) of :func:`column_specs`, once per table shape (``live`` runs per stage
     and frame)."""
     return {name: (shape, np.dtype(dtype)) for name, (shape, dtype, _) in
-            column_specs(layers, joints, vertices).items()}
+            column_specs(layers, joints, vertices, level_vertices).items()}
 
 
 class Columns(dict):
@@ -191,7 +197,7 @@ def live(table, stage: str, *names):
         elif all(map(is_, map(columns.get, names), hit[3])):  # no Python frames
             return hit[4]
     rt = table.runtime
-    specs = _checks(columns["layer_clip"].shape[1], rt.num_joints, rt.num_vertices)
+    specs = _checks(columns["layer_clip"].shape[1], rt.num_joints, rt.num_vertices, rt.num_level_vertices)
     arrays = []
     for name in names:
         arr = columns.get(name)

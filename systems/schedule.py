@@ -95,8 +95,8 @@ FRAME = (
           reads=("update_due", "placement", "placement_posed", "world_matrices"),
           writes=("placement_posed", "world_matrices"), state_reads=("due",), state_writes=("skin_due",),
           rows="held rows whose placement changed", repose=True),
-    Stage("skin_meshes", skin_meshes, "skin", reads=("world_matrices", "skin_enabled"),
-          writes=("vertices", "normals"), state_reads=("due", "skin_due"),
+    Stage("skin_meshes", skin_meshes, "skin", reads=("world_matrices", "skin_enabled", "mesh_level"),
+          writes=("vertices", "normals", "level_vertices", "level_normals"), state_reads=("due", "skin_due"),
           rows="due rows and moved held rows, skinning on", repose=True),
 )
 

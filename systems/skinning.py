@@ -45,11 +45,17 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     the rows due this frame, and the held rows whose placement moved, are skinned
     (:func:`systems.update_rate.skin_rows`).
 
+    A model with mesh levels (:mod:`oslecs.lod`) skins each row at the level its ``mesh_level``
+    names: level 0 into ``vertices`` and ``normals``, level k into its part of ``level_vertices``
+    and ``level_normals`` (``runtime.level_offsets``), by the same kernel over that level's
+    vertices; the other levels' meshes of the row are left as they were.
+
     Characters are skinned LANES at a time; the last few of a crowd (see SINGLE_MAX) one at a
     time, with the same arithmetic: a character's mesh does not depend on its row or its crowd.
     """
-    model, enabled, verts, normals = live(table, "skin_meshes", "world_matrices", "skin_enabled", "vertices",
-                                          "normals")
+    model, enabled, level, verts, normals, level_verts, level_normals = live(
+        table, "skin_meshes", "world_matrices", "skin_enabled", "mesh_level", "vertices", "normals", "level_vertices",
+        "level_normals")
     rt = table.runtime
     n = verts.shape[0]
     due = skin_rows(table)
@@ -60,9 +66,25 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     count = n if rows is ALL_ROWS else rows.shape[0]
     if count == 0:
         return
-    _skin(model, rows, single_count(count), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
-          rt.bind_positions, rt.bind_normals, rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights,
-          rt.skin_scratch(), verts, normals, STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE)
+    stream = STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE
+    if not rt.levels or _all_zero(level):
+        _skin(model, rows, single_count(count), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
+              rt.bind_positions, rt.bind_normals, rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights,
+              rt.skin_scratch(), verts, normals, stream, 3 * rt.num_vertices, 0)
+        return
+    every = np.arange(n, dtype=np.int64) if rows is ALL_ROWS else rows
+    chosen = level[every]
+    for k in range(len(rt.levels) + 1):
+        at = every[chosen == k]
+        if not len(at):
+            continue
+        if k == 0:
+            data, out_v, out_n, offset = rt, verts, normals, 0
+        else:
+            data, out_v, out_n, offset = rt.levels[k - 1], level_verts, level_normals, 3 * rt.level_offsets[k - 1]
+        _skin(model, at, single_count(len(at)), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
+              data.bind_positions, data.bind_normals, data.skin_count, data.skin_visit, data.skin_joints,
+              data.skin_weights, rt.skin_scratch(), out_v, out_n, stream, 3 * out_v.shape[1], offset)
 
 
 def single_count(count: int) -> int:
@@ -70,6 +92,15 @@ def single_count(count: int) -> int:
     SINGLE_MAX_ALONE): all of them or none (a partial block)."""
     tail = count % LANES
     return tail if tail <= (SINGLE_MAX_ALONE if count < LANES else SINGLE_MAX) else 0
+
+
+@njit(**JIT)
+def _all_zero(flags):
+    """Whether every element of ``flags`` is zero."""
+    for k in range(flags.shape[0]):
+        if flags[k] != 0:
+            return False
+    return True
 
 
 @njit(**JIT)
@@ -215,8 +246,9 @@ def _first_run(at, block_runs):
 
 @njit(parallel=True, **JIT)
 def _skin(model, rows, singles, chunks, palette_joints, inverse_bind, positions, normals, count, visit, joints, weights,
-          scratch, vertices, skinned_normals, stream):
-    # the last `singles` characters are skinned one by one (_skin_single), the others in blocks
+          scratch, vertices, skinned_normals, stream, stride, offset):
+    # the last `singles` characters are skinned one by one (_skin_single), the others in blocks;
+    # row i's vertices start at float i * stride + offset of the outputs
     n = (model.shape[0] if rows[0] < 0 else rows.shape[0]) - singles
     nv = positions.shape[0]
     out_pos = vertices.reshape(-1)  # (model.shape[0] * 3 * nv,) float32, row after row
@@ -259,14 +291,14 @@ def _skin(model, rows, singles, chunks, palette_joints, inverse_bind, positions,
                     _build_single_palette(model, i, palette_joints, inverse_bind, work)
                     built = blk
                 _skin_single(work, count, joints, weights, positions, normals, r0, r1, nv, single, out, out_pos,
-                             out_nrm, i * 3 * nv)
+                             out_nrm, i * stride + offset)
                 continue
             i0 = blk * LANES
             nb = min(LANES, n - i0)
             if blk != built:
                 _build_palette(model, rows, i0, nb, palette_joints, inverse_bind, work, single)
                 for b in range(LANES):
-                    row_at[b] = row_of(rows, i0 + min(b, nb - 1)) * 3 * nv
+                    row_at[b] = row_of(rows, i0 + min(b, nb - 1)) * stride + offset
                 built = blk
             for run in range(r0, r1):
                 v0 = run * RUN

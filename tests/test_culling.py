@@ -7,7 +7,7 @@ import pytest
 
 from oslecs import World
 from oslecs.camera import Camera
-from oslecs.culling import SkinCulling, frustum_planes, in_view, spheres
+from oslecs.culling import ViewDetail, frustum_planes, in_view, spheres
 from oslecs.humanoid import humanoid
 
 
@@ -148,7 +148,7 @@ def test_skin_culling_skins_the_visible_and_catches_the_late():
     world, model, ids = _crowd(seed=2)
     world.step(0.0)
     cam = Camera(position=(0.0, 2.0, 9.0), target=(0.0, 1.0, 0.0))
-    culling = SkinCulling()
+    culling = ViewDetail()
     culling.before(world, cam, 16 / 9)
     assert culling.culled > 60
     before = world.vertices(model).copy()
@@ -179,7 +179,7 @@ def test_skin_culling_leaves_every_visible_mesh_as_without_it(rates):
         if rates:
             world.set_update_rate(ids, np.arange(len(ids)) % 3 + 1)
         world.step(0.0)
-    culling = SkinCulling()
+    culling = ViewDetail()
     rng = np.random.default_rng(5)
     for f in range(24):
         cam = Camera(position=(6 * np.sin(f / 5), 2.0, 6 * np.cos(f / 5)), target=(0.0, 1.0, 0.0))

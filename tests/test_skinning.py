@@ -292,7 +292,8 @@ def skin_fixture():
     mm[:, :, :3, :] += rng.normal(scale=0.2, size=(n, j, 3, 4)).astype(np.float32)
     out = np.zeros((2, n * 3 * rt.num_vertices), np.float32)
     _skin(mm, ALL_ROWS, 5, 2, rt.palette_joints, rt.palette_inverse_bind, rt.bind_positions, rt.bind_normals,
-          rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), out[0], out[1], True)
+          rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights, rt.skin_scratch(), out[0], out[1], True,
+          3 * rt.num_vertices, 0)
     return out
 
 
