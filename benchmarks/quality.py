@@ -44,3 +44,44 @@ def frame_quality(reference: np.ndarray, candidate: np.ndarray, empty: np.ndarra
 
 def within_budget(q: dict) -> bool:
     return q["ssim"] >= SSIM_BUDGET and q["iou"] >= IOU_BUDGET
+
+
+def full_detail(scene):
+    """``scene`` (an :class:`oslecs.scene.Scene`, read) with every level-of-detail feature that
+    changes pixels off: no mesh levels, no impostors (culling changes none, and stays)."""
+    import dataclasses
+
+    scene.data["level_of_detail"].update(mesh_levels=0, impostor_below_px=0)
+    for models in (scene.models, scene.agent_models):
+        for name, model in models.items():
+            models[name] = dataclasses.replace(model, levels=())
+    return scene
+
+
+def scene_quality(path, *, frames=None, resolution=None, assets=None) -> dict:
+    """Render the frames ``frames`` (``(start, stop)``; None: the scene's own) of the scene file
+    ``path`` as it is (level of detail at its defaults) and at full detail, and compare them:
+    ``{"frames", "ssim", "iou", "mae"}`` (the worst frame's SSIM and IoU, the mean MAE) and the
+    milliseconds a frame took to render each way (``"ms_on"``, ``"ms_off"``)."""
+    import tempfile
+    from pathlib import Path
+
+    from PIL import Image
+
+    from oslecs.runner import run_scene
+    from oslecs.scene import read_scene
+
+    shots, ms = {}, {}
+    with tempfile.TemporaryDirectory(prefix="oslecs-quality-") as tmp:
+        for tag in ("on", "off", "empty"):
+            scene = read_scene(path, assets=assets)
+            if tag != "on":
+                full_detail(scene)
+            out = Path(tmp) / tag
+            summary = run_scene(scene, out=out, frames=frames, resolution=resolution, quiet=True,
+                                characters=tag != "empty")
+            ms[tag] = summary["rendering"]
+            shots[tag] = [np.asarray(Image.open(f).convert("RGB")) for f in sorted(out.glob("*.png"))]
+    q = [frame_quality(a, b, e) for a, b, e in zip(shots["off"], shots["on"], shots["empty"], strict=True)]
+    return {"frames": len(q), "ssim": min(x["ssim"] for x in q), "iou": min(x["iou"] for x in q),
+            "mae": float(np.mean([x["mae"] for x in q])), "ms_on": ms["on"], "ms_off": ms["off"]}

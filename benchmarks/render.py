@@ -5,16 +5,22 @@ level-of-detail machinery off (full detail) and on, in one process.
 Two views of one grid of characters (1.2 m apart, clips at random times): ``whole``, a fixed camera
 that sees all of it (the case of issue 23's targets), and ``inside``, a camera among the crowd
 that sees a part. "on" is what a scene run does by default: culled skinning and drawing
-(:mod:`oslecs.culling`; mesh levels and impostors are not built yet).
+(:mod:`oslecs.culling`), mesh levels within PIXEL_ERROR (:mod:`oslecs.lod`) and impostors below
+IMPOSTOR_BELOW_PX (:mod:`oslecs.impostors`); the last frame of "on" is compared with the same frame
+of "off" (benchmarks/quality.py: SSIM, silhouette IoU, mean absolute error).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from oslecs.impostors import IMPOSTOR_BELOW_PX
+from oslecs.lod import PIXEL_ERROR
 
 from .machine import machine
 from .workloads import load_asset
@@ -23,14 +29,17 @@ RENDER_SIZES = (100, 1000, 10000)
 RESOLUTIONS = ((640, 360), (1280, 720))
 
 
-def _model():
-    """``(name, model, clip)``: CesiumMan from the shared assets, else the procedural humanoid."""
+def _model(levels: int = 4):
+    """``(name, model with its mesh levels, clip)``: CesiumMan from the shared assets, else the
+    procedural humanoid."""
+    from oslecs.lod import with_mesh_levels
+
     model = load_asset("gltf/khronos/CesiumMan.glb")
     if model is not None:
-        return "CesiumMan", model, next(iter(model.clips))
+        return "CesiumMan", with_mesh_levels(model, levels), next(iter(model.clips))
     from oslecs.humanoid import humanoid
 
-    return "procedural humanoid", humanoid(), "walk"
+    return "procedural humanoid", with_mesh_levels(humanoid(), levels), "walk"
 
 
 def _world(model, clip, n, seed=0):
@@ -54,19 +63,25 @@ def _camera(view, extent):
     return Camera(position=(0.0, 1.8, 6.0), target=(0.0, 1.0, -4.0), yfov_deg=50)
 
 
-def bench_one(model, clip, n, resolution, view, lod, frames, warmup) -> dict:
-    """Medians (ms) of each phase of a frame for one configuration."""
-    from oslecs.culling import SkinCulling
+def bench_one(model, clip, n, resolution, view, lod, frames, warmup, *, pixel_error=PIXEL_ERROR,
+              impostor_below_px=IMPOSTOR_BELOW_PX, keep=False) -> dict:
+    """Medians (ms) of each phase of a frame for one configuration (``model`` with its mesh levels;
+    "off" draws it without them); with ``keep``, the last frame and the frame without characters
+    are returned too (``"frame"``, ``"empty"``)."""
+    from oslecs.culling import ViewDetail
     from oslecs.render import Renderer
     from oslecs.video import open_writer
 
+    if not lod:
+        model = dataclasses.replace(model, levels=())
     world, ids, extent = _world(model, clip, n)
     camera = _camera(view, extent)
     w, h = resolution
     aspect = w / h
-    culling = SkinCulling() if lod else None
+    culling = ViewDetail(pixel_error=pixel_error, height=h, impostor_below_px=impostor_below_px or None) \
+        if lod else None
     phases = {k: [] for k in ("animation", "skinning", "culling", "upload", "draw", "readback", "encoding")}
-    culled = []
+    culled, far = [], []
     with tempfile.TemporaryDirectory(prefix="oslecs-bench-") as tmp, \
             Renderer(w, h, culling=lod) as renderer, open_writer(Path(tmp) / "out.mp4", fps=30, size=(w, h)) as out:
         world.step(0.0)
@@ -97,39 +112,53 @@ def bench_one(model, clip, n, resolution, view, lod, frames, warmup) -> dict:
             phases["readback"].append(lt["readback_ms"] / 1e3)
             phases["encoding"].append(t5 - t4)
             culled.append(lt["culled"])
+            far.append(lt["impostors"])
+        if keep:
+            kept = {"frame": frame, "empty": renderer.render(world, camera, characters=False)}
     row = {k: float(np.median(v) * 1e3) for k, v in phases.items()}
     row.update(characters=n, resolution=f"{w}x{h}", view=view, lod="on" if lod else "off",
-               total_ms=float(sum(row.values())), drawn=int(n - np.median(culled)))
+               total_ms=float(sum(row.values())), drawn=int(n - np.median(culled)), impostors=int(np.median(far)),
+               levels=culling.level_counts.get(model.name, []) if culling is not None else [])
+    if keep:
+        row.update(kept)
     return row
 
 
 def bench_render(sizes=RENDER_SIZES, resolutions=RESOLUTIONS, views=("whole", "inside"), *, frames: int = 3,
                  warmup: int = 1) -> dict:
+    from .quality import frame_quality
+
     name, model, clip = _model()
     rows = []
     for n in sizes:
         for res in resolutions:
             for view in views:
-                for lod in (False, True):
-                    rows.append(bench_one(model, clip, n, res, view, lod, frames, warmup))
-                    print(f"  {n:>6} {res[0]}x{res[1]} {view:>6} lod {'on ' if lod else 'off'}: "
-                          f"{rows[-1]['total_ms']:.0f} ms", flush=True)
+                off = bench_one(model, clip, n, res, view, False, frames, warmup, keep=True)
+                on = bench_one(model, clip, n, res, view, True, frames, warmup, keep=True)
+                on.update(frame_quality(off["frame"], on["frame"], off["empty"]))  # the same frame of each
+                for row in (off, on):
+                    del row["frame"], row["empty"]
+                    rows.append(row)
+                print(f"  {n:>6} {res[0]}x{res[1]} {view:>6}: off {off['total_ms']:.0f} ms, on {on['total_ms']:.0f} "
+                      f"ms (SSIM {on['ssim']:.3f}, IoU {on['iou']:.3f})", flush=True)
     return {"benchmark": "render", "machine": machine(), "model": name, "clip": clip, "frames": frames,
-            "warmup": warmup, "rows": rows}
+            "warmup": warmup, "pixel_error": PIXEL_ERROR, "impostor_below_px": IMPOSTOR_BELOW_PX, "rows": rows}
 
 
 def format_render(report: dict) -> str:
     lines = [f"{report['model']}, median of {report['frames']} frames after {report['warmup']}; ms per frame", "",
-             "| characters | resolution | view | LOD | drawn | animation | skinning | culling | upload | draw | "
-             "read-back | encoding | total | speed-up |",
-             "|---:|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| characters | resolution | view | LOD | drawn | impostors | animation | skinning | culling | upload | "
+             "draw | read-back | encoding | total | speed-up | SSIM | IoU | MAE |",
+             "|---:|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     off = {}
     for r in report["rows"]:
         key = (r["characters"], r["resolution"], r["view"])
         if r["lod"] == "off":
             off[key] = r["total_ms"]
         speed = f"{off[key] / r['total_ms']:.2f}x" if r["lod"] == "on" and key in off else ""
+        quality = (f"{r['ssim']:.3f} | {r['iou']:.3f} | {r['mae']:.2f}" if "ssim" in r else " | | ")
         lines.append(f"| {r['characters']:,} | {r['resolution']} | {r['view']} | {r['lod']} | {r['drawn']:,} | "
-                     f"{r['animation']:.1f} | {r['skinning']:.1f} | {r['culling']:.1f} | {r['upload']:.1f} | "
-                     f"{r['draw']:.1f} | {r['readback']:.1f} | {r['encoding']:.1f} | {r['total_ms']:.1f} | {speed} |")
+                     f"{r.get('impostors', 0):,} | {r['animation']:.1f} | {r['skinning']:.1f} | {r['culling']:.1f} | "
+                     f"{r['upload']:.1f} | {r['draw']:.1f} | {r['readback']:.1f} | {r['encoding']:.1f} | "
+                     f"{r['total_ms']:.1f} | {speed} | {quality} |")
     return "\n".join(lines)

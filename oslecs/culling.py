@@ -25,7 +25,8 @@ from functools import lru_cache
 import numpy as np
 from numba import njit, prange
 
-from .lod import choose_levels
+from .impostors import IMPOSTOR
+from .lod import HYSTERESIS, choose_levels
 
 __all__ = ["frustum_planes", "in_view", "skin_reach", "spheres", "ViewDetail"]
 
@@ -144,12 +145,18 @@ class ViewDetail:
         Largest projected error of a mesh level, in pixels of a frame ``height`` pixels high;
         None: every character at the full mesh.
     height : int
-        The frame's height in pixels (with ``pixel_error``).
+        The frame's height in pixels (with ``pixel_error`` or ``impostor_below_px``).
+    impostor_below_px : float or None
+        Characters whose bounding sphere's projected diameter is under this many pixels are
+        drawn as impostors (:mod:`oslecs.impostors`) and not skinned (back to a mesh above
+        :data:`oslecs.lod.HYSTERESIS` times as many); None: no impostors.
     """
 
-    def __init__(self, culling: bool = True, pixel_error: float | None = None, height: int = 720):
+    def __init__(self, culling: bool = True, pixel_error: float | None = None, height: int = 720,
+                 impostor_below_px: float | None = None):
         self.culling = bool(culling)
         self.pixel_error = None if pixel_error is None else float(pixel_error)
+        self.impostor_below_px = None if impostor_below_px is None else float(impostor_below_px)
         self.height = int(height)
         self._centres = {}  # id(model) -> (n, 3) sphere centres at the last step
         self._stale = {}  # id(model) -> (entity ids (n,), mesh not of the current pose (n,) bool)
@@ -178,13 +185,25 @@ class ViewDetail:
                 world.set_skinning(world.ids(model), seen)
                 self.culled += int(n - seen.sum())
             rt = world.table(model).runtime
-            if self.pixel_error is not None and rt.levels:
-                depth = np.maximum(-(centre @ view[2, :3] + view[2, 3]) - radius, float(camera.znear))
+            levels_on = self.pixel_error is not None and rt.levels
+            far_on = self.impostor_below_px is not None and len(rt.clip_names)
+            if not (levels_on or far_on):
+                continue
+            depth = np.maximum(-(centre @ view[2, :3] + view[2, 3]) - radius, float(camera.znear))
+            current = world.mesh_levels(model)
+            if levels_on:
                 per_unit = focal * scale * _bind_scale(model) / depth
-                ids = world.ids(model)
-                levels = choose_levels(rt.level_errors, per_unit, world.mesh_levels(model), self.pixel_error)
-                world.set_mesh_level(ids, levels)
-                self.level_counts[model.name] = np.bincount(levels, minlength=len(rt.levels) + 1).tolist()
+                levels = choose_levels(rt.level_errors, per_unit, np.maximum(current, 0), self.pixel_error)
+            else:
+                levels = np.zeros(n, np.int8)
+            if far_on:
+                pixels = 2.0 * radius * focal / depth
+                limit = np.where(current == IMPOSTOR, self.impostor_below_px,
+                                 self.impostor_below_px / HYSTERESIS)
+                levels = np.where(pixels < limit, IMPOSTOR, levels).astype(np.int8)
+            world.set_mesh_level(world.ids(model), levels)
+            counts = np.bincount(levels + 1, minlength=len(rt.levels) + 2).tolist()
+            self.level_counts[model.name] = counts[1:] + [counts[0]]  # levels 0..L, then impostors
 
     def _known(self, store, model, ids, missing) -> np.ndarray:
         known = store.get(id(model))
@@ -216,9 +235,10 @@ class ViewDetail:
             else:
                 skinned[rows] = True
             skinned &= enabled
-            moved = self._known(self._levels, model, ids, -1) != level  # a new level: its mesh is old
+            moved = self._known(self._levels, model, ids, -2) != level  # a new level: its mesh is old
+            skinned &= level != IMPOSTOR
             stale = ~(skinned | (enabled & ~moved & ~self._known(self._stale, model, ids, False)))
-            late = stale & in_view(world, model, camera, aspect, planes=planes)
+            late = stale & (level != IMPOSTOR) & in_view(world, model, camera, aspect, planes=planes)
             if late.any():
                 rows_late = np.flatnonzero(late).astype(np.int64)
                 world.set_skinning(ids[late], True)

@@ -329,6 +329,11 @@ def with_mesh_levels(model: Model, levels: int = 4) -> Model:
 # --------------------------------------------------------------------------------------------
 # choosing a level
 # --------------------------------------------------------------------------------------------
+#: ``[level_of_detail] pixel_error``'s default: the largest projected error of a level, in pixels.
+#: At 1 px a crowd of small characters (a 320x180 frame, CesiumMan 10-40 px tall) lost 4.6 % of
+#: its silhouette pixels (IoU 0.954, under issue 23's budget of 0.97); at 0.5 px, 2.4 % (IoU 0.976).
+PIXEL_ERROR = 0.5
+
 #: A character moves to a coarser level only when that level's projected error is this much
 #: under the tolerance (and back to a finer one as soon as its own is over it): no flicker
 #: between two levels for a character at the switching distance.

@@ -27,8 +27,9 @@ from .culling import frustum_planes, in_view
 from .errors import ApiError
 from .limits import MAX_SIDE
 from .model import Model
-from .render_gl import (ContactBatch, FixedCamera, GLRenderer, ModelBatch, RenderFlags, capacity, decode_texture,
-                        make_platform, pyrender, release_platform)
+from .impostors import IMPOSTOR
+from .render_gl import (ContactBatch, FixedCamera, GLRenderer, ImpostorBatch, ModelBatch, RenderFlags, capacity,
+                        decode_texture, make_platform, pyrender, release_platform)
 
 if TYPE_CHECKING:
     from .world import World
@@ -144,6 +145,8 @@ class Renderer:
         self._materials = {}  # (id(material), textured) -> (material, pyrender material)
         self._textures = {}  # id(texture) -> (texture, pyrender.Texture or None)
         self._tints = {}  # id(model) -> (model, sorted entity ids (k,) int64, rgb (k, 3) float32)
+        self._atlases = {}  # (id(model), clip, lights) -> (model, oslecs.impostors.Atlas)
+        self._impostor_batches = {}  # the same keys -> ImpostorBatch
         self._contact = None
         self._lights = None
         self._light_nodes = []
@@ -174,11 +177,13 @@ class Renderer:
             self._platform.make_current()
             for batch in self._batches.values():
                 batch.release()
+            for batch in self._impostor_batches.values():
+                batch.release()
             if self._contact is not None:
                 self._contact.release()
             self._gl.delete()
         finally:
-            self._batches, self._contact, self._gl = {}, None, None
+            self._batches, self._contact, self._gl, self._impostor_batches = {}, None, None, {}
             platform, self._platform = self._platform, None
             release_platform(platform)
 
@@ -289,6 +294,7 @@ class Renderer:
         self._scene.set_pose(self._camera_node, np.linalg.inv(camera.view_matrix()))
         rebuilt = culled = 0
         planes = frustum_planes(camera, self.width / self.height) if self.culling else None
+        impostors = []  # (model, rows drawn as impostors)
         live = set()
         feet, bounds, heights = [], [], []
         want_feet = self.shadows != "none" or (self._ground_node is not None and self._ground_size is None)
@@ -301,14 +307,16 @@ class Renderer:
                     rows = np.flatnonzero(seen)
                     culled += n - len(rows)
             parts = [rows]  # the rows drawn at each mesh level (None: every row)
-            if model.levels:
-                level = world.mesh_levels(model) if n else np.zeros(0, np.int8)
-                if level.any():
-                    drawn = np.arange(n) if rows is None else rows
-                    at = level[drawn]
-                    parts = [drawn[at == k] for k in range(len(model.levels) + 1)]
-                else:  # the other levels' batches are kept, hidden
-                    parts += [np.zeros(0, np.int64)] * len(model.levels)
+            level = world.mesh_levels(model) if n else np.zeros(0, np.int8)
+            if level.any():
+                drawn = np.arange(n) if rows is None else rows
+                at = level[drawn]
+                parts = [drawn[at == k] for k in range(len(model.levels) + 1)]
+                far = drawn[at == IMPOSTOR]
+                if len(far):
+                    impostors.append((model, far))
+            else:  # the other levels' batches are kept, hidden
+                parts += [np.zeros(0, np.int64)] * len(model.levels)
             tints = self._row_tints(model, world.ids(model)) if n else None
             drew = []
             for k, part in enumerate(parts):
@@ -345,6 +353,7 @@ class Renderer:
                     batch.set_bounds(lo - pad, hi + pad)
         for key in set(self._batches) - live:
             self._drop(key)
+        drawn_far = self._stream_impostors(world, camera, lights, impostors if characters else [])
         self._place_ground(bounds, heights)
         self._stream_contacts(feet if characters else [])
         if not characters:
@@ -359,8 +368,49 @@ class Renderer:
         t2 = time.perf_counter()
         self.last_timings = {"upload_ms": 1e3 * (t1 - t0), "draw_ms": 1e3 * (self._gl.draw_done - t1),
                              "readback_ms": 1e3 * (t2 - self._gl.draw_done), "total_ms": 1e3 * (t2 - t0),
-                             "rebuilt": rebuilt, "culled": culled}
+                             "rebuilt": rebuilt, "culled": culled, "impostors": drawn_far}
         return frame
+
+    def _stream_impostors(self, world, camera, lights, impostors) -> int:
+        """Stream the quads of the characters drawn as impostors (one batch per model and clip,
+        atlases made on first use); returns how many."""
+        from .impostors import build_atlas, dominant_layers, quads
+
+        view = camera.view_matrix()
+        self._gl.view_projection = (camera.projection_matrix(self.width / self.height) @ view).astype(np.float32)
+        used, total = [], 0
+        for model, rows in impostors:
+            table = world.table(model)
+            clip, phase = dominant_layers(table, world.count(model))
+            clip, phase = clip[rows], phase[rows]
+            place = world.placements(model)[rows]
+            tints = self._row_tints(model, world.ids(model)[rows])
+            for c in np.unique(clip):
+                if c < 0:
+                    continue
+                key = (id(model), int(c), self._lights)
+                atlas = self._atlases.get(key)
+                if atlas is None or atlas[0] is not model:
+                    atlas = (model, build_atlas(model, table.runtime.clip_names[c], self._lights))
+                    self._atlases[key] = atlas
+                    self._platform.make_current()  # the atlas was drawn in a context of its own
+                sel = clip == c
+                m = int(sel.sum())
+                batch = self._impostor_batches.get(key)
+                if batch is None or batch.atlas is not atlas[1] or m > batch.capacity:
+                    if batch is not None:
+                        batch.release()
+                    batch = ImpostorBatch(atlas[1], capacity(m))
+                    self._impostor_batches[key] = batch
+                corners, uv = quads(atlas[1], place[sel], phase[sel], view)
+                batch.stream(corners, uv, tints[sel])
+                used.append(batch)
+                total += m
+        for batch in self._impostor_batches.values():
+            if all(batch is not b for b in used):
+                batch.count = 0
+        self._gl.impostors = used
+        return total
 
     def _drop(self, key) -> None:
         batch = self._batches.pop(key)

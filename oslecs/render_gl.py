@@ -85,6 +85,8 @@ class GLRenderer(pyrender.Renderer):
         self._samples = int(samples)
         self._program_cache = _ProgramCache()
         self.draw_done = 0.0
+        self.impostors = []  # ImpostorBatch, drawn after the scene's meshes
+        self.view_projection = np.eye(4, dtype=np.float32)
 
     def _configure_main_framebuffer(self):
         if self._main_fb is not None and self._main_fb_dims == (self.viewport_width, self.viewport_height):
@@ -125,6 +127,8 @@ class GLRenderer(pyrender.Renderer):
 
     def _read_main_framebuffer(self, scene, flags):
         w, h = self._main_fb_dims
+        for batch in self.impostors:  # after every mesh, into the same framebuffer and depth
+            batch.draw(self.view_projection)
         GL.glFinish()
         self.draw_done = time.perf_counter()
         if self._samples:
@@ -416,7 +420,9 @@ def release_platform(platform) -> None:
     EGL.eglMakeCurrent(display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)
     if context is not None:
         EGL.eglDestroyContext(display, context)
-    platform._egl_context = None
+    # and no display: the platform's __del__ (delete_context) would terminate it, under the
+    # contexts of every other renderer (an impostor atlas is drawn by a renderer within another's frame)
+    platform._egl_context = platform._egl_display = None
 
 
 def decode_texture(texture):
@@ -441,3 +447,117 @@ def decode_texture(texture):
     sampler = pyrender.Sampler(magFilter=pyrender.constants.GLTF.LINEAR,
                                minFilter=pyrender.constants.GLTF.LINEAR_MIPMAP_LINEAR)
     return pyrender.Texture(source=np.ascontiguousarray(image[:, :, :4]), source_channels=channels, sampler=sampler)
+
+
+# --------------------------------------------------------------------------------------------
+# impostors
+# --------------------------------------------------------------------------------------------
+_IMPOSTOR_VS = """#version 330 core
+layout(location = 0) in vec3 position;
+layout(location = 1) in vec2 uv;
+layout(location = 2) in vec3 tint;
+uniform mat4 VP;
+out vec2 f_uv;
+out vec3 f_tint;
+void main() {
+    gl_Position = VP * vec4(position, 1.0);
+    f_uv = uv;
+    f_tint = tint;
+}
+"""
+_IMPOSTOR_FS = """#version 330 core
+in vec2 f_uv;
+in vec3 f_tint;
+uniform sampler2D base;
+uniform sampler2D fixed_part;
+out vec4 frag_color;
+void main() {
+    vec4 b = texture(base, f_uv);
+    if (b.a < 0.4) discard;
+    // the sprites hold display (gamma 2.2) colours: the tint applies to linear ones, as on a mesh
+    vec3 c = pow(b.rgb / b.a, vec3(2.2));
+    vec3 f = pow(texture(fixed_part, f_uv).rgb / b.a, vec3(2.2));
+    frag_color = vec4(pow(f + f_tint * (c - f), vec3(1.0 / 2.2)), 1.0);
+}
+"""
+_FLOATS = 8  # position, uv, tint
+
+
+def _texture(image: np.ndarray) -> int:
+    tex = GL.glGenTextures(1)
+    GL.glBindTexture(GL.GL_TEXTURE_2D, tex)
+    GL.glPixelStorei(GL.GL_UNPACK_ALIGNMENT, 1)
+    h, w = image.shape[:2]
+    GL.glTexImage2D(GL.GL_TEXTURE_2D, 0, GL.GL_RGBA8, w, h, 0, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE,
+                    np.ascontiguousarray(image))
+    GL.glGenerateMipmap(GL.GL_TEXTURE_2D)
+    GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_MIN_FILTER, GL.GL_LINEAR_MIPMAP_LINEAR)
+    GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_MAG_FILTER, GL.GL_LINEAR)
+    GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_WRAP_S, GL.GL_CLAMP_TO_EDGE)
+    GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_WRAP_T, GL.GL_CLAMP_TO_EDGE)
+    return tex
+
+
+class ImpostorBatch:
+    """One atlas's impostors (:mod:`oslecs.impostors`): quads streamed each frame, one draw."""
+
+    _program = None  # (context, program), shared by the batches of a context
+
+    def __init__(self, atlas, capacity: int):
+        from OpenGL.GL import shaders
+
+        ctx = OpenGL.contextdata.getContext()
+        if ImpostorBatch._program is None or ImpostorBatch._program[0] != ctx:
+            program = shaders.compileProgram(shaders.compileShader(_IMPOSTOR_VS, GL.GL_VERTEX_SHADER),
+                                             shaders.compileShader(_IMPOSTOR_FS, GL.GL_FRAGMENT_SHADER),
+                                             validate=False)
+            ImpostorBatch._program = (ctx, program)
+        self.program = ImpostorBatch._program[1]
+        self.atlas = atlas
+        self.capacity = capacity
+        self.textures = [_texture(atlas.base), _texture(atlas.fixed)]
+        self.vao = GL.glGenVertexArrays(1)
+        GL.glBindVertexArray(self.vao)
+        self.vbo = _new_buffer(capacity * 4 * _FLOATS * _F32)
+        for loc, (size, at) in enumerate(((3, 0), (2, 3), (3, 5))):
+            GL.glVertexAttribPointer(loc, size, GL.GL_FLOAT, GL.GL_FALSE, _FLOATS * _F32, ctypes.c_void_p(at * _F32))
+            GL.glEnableVertexAttribArray(loc)
+        quad = np.array([0, 1, 2, 0, 2, 3], np.uint32)
+        index = (quad[None] + 4 * np.arange(capacity, dtype=np.uint32)[:, None]).reshape(-1)
+        self.ebo = GL.glGenBuffers(1)
+        GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, self.ebo)
+        GL.glBufferData(GL.GL_ELEMENT_ARRAY_BUFFER, index.nbytes, index, GL.GL_STATIC_DRAW)
+        GL.glBindVertexArray(0)
+        self.count = 0
+
+    def stream(self, corners: np.ndarray, uv: np.ndarray, tint: np.ndarray) -> None:
+        """``corners (n, 4, 3)``, ``uv (n, 4, 2)``, ``tint (n, 3)``: this frame's quads."""
+        n = len(corners)
+        data = np.empty((n, 4, _FLOATS), np.float32)
+        data[..., :3], data[..., 3:5], data[..., 5:] = corners, uv, np.asarray(tint, np.float32)[:, None]
+        _write(self.vbo, data)
+        self.count = n
+
+    def draw(self, view_projection: np.ndarray) -> None:
+        if not self.count:
+            return
+        GL.glUseProgram(self.program)
+        GL.glUniformMatrix4fv(GL.glGetUniformLocation(self.program, "VP"), 1, GL.GL_TRUE,
+                              np.ascontiguousarray(view_projection, np.float32))
+        for unit, (name, tex) in enumerate(zip(("base", "fixed_part"), self.textures)):
+            GL.glActiveTexture(GL.GL_TEXTURE0 + unit)
+            GL.glBindTexture(GL.GL_TEXTURE_2D, tex)
+            GL.glUniform1i(GL.glGetUniformLocation(self.program, name), unit)
+        GL.glEnable(GL.GL_DEPTH_TEST)
+        GL.glDisable(GL.GL_BLEND)
+        GL.glDisable(GL.GL_CULL_FACE)
+        GL.glBindVertexArray(self.vao)
+        GL.glDrawElements(GL.GL_TRIANGLES, 6 * self.count, GL.GL_UNSIGNED_INT, ctypes.c_void_p(0))
+        GL.glBindVertexArray(0)
+        GL.glUseProgram(0)
+
+    def release(self) -> None:
+        GL.glDeleteBuffers(2, [self.vbo, self.ebo])
+        GL.glDeleteVertexArrays(1, [self.vao])
+        GL.glDeleteTextures(self.textures)
+        self.textures = []

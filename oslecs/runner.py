@@ -453,8 +453,9 @@ def output_size_estimate(path: str | os.PathLike, width: int, height: int, frame
 
 def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tuple[int, int] | None = None,
               resolution: tuple[int, int] | None = None, quiet: bool = False, effect_kinds: dict | None = None,
-              max_memory: int | None = None) -> dict:
+              max_memory: int | None = None, characters: bool = True) -> dict:
     """Render ``scene`` to its output (or ``out``); returns the timing summary (ms per frame).
+    ``characters=False`` renders the scene without its characters (the same ground and camera).
 
     Everything that can be known before the first frame is checked first (the output's type,
     size and frame range, that its folder takes a file and has room, that the run fits in
@@ -500,7 +501,7 @@ def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tup
 
                     bar = tqdm(total=len(rng), unit="frame", file=sys.stderr, dynamic_ncols=True, leave=True)
                 try:
-                    _play(run, renderer, writer, rng, dt, width / height, lights, detail, timings, bar)
+                    _play(run, renderer, writer, rng, dt, width / height, lights, detail, timings, bar, characters)
                     interrupts.check()
                     writer.close()
                     interrupts.forget()  # a signal while the output was being finished: it is complete
@@ -514,17 +515,18 @@ def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tup
 
 
 def _play(run: Run, renderer, writer, rng: range, dt: float, aspect: float, lights, detail: dict, timings: dict,
-          bar) -> None:
+          bar, characters: bool = True) -> None:
     """Step the world through frames ``0 .. rng.stop - 1`` and render and write those in ``rng``,
     checking for a signal before each (``timings``: seconds per frame of each phase)."""
     reduce_rates, share_poses = max(detail["update_every"]) > 1, max(detail["share_step"]) > 0
     culling = None
     levels = detail["mesh_levels"] and any(model.levels for model in run.scene.models.values())
-    if (detail["culling"] and renderer.culling) or levels:
+    if (detail["culling"] and renderer.culling) or levels or detail["impostor_below_px"]:
         from .culling import ViewDetail
 
         culling = ViewDetail(culling=detail["culling"] and renderer.culling,
-                             pixel_error=detail["pixel_error"] if levels else None, height=renderer.height)
+                             pixel_error=detail["pixel_error"] if levels else None, height=renderer.height,
+                             impostor_below_px=detail["impostor_below_px"] or None)
     for f in range(rng.stop):
         interrupts.check()
         t0 = _time.perf_counter()
@@ -539,15 +541,17 @@ def _play(run: Run, renderer, writer, rng: range, dt: float, aspect: float, ligh
                 run.world.set_update_rate_by_distance(eye, detail["distances"], detail["update_every"])
             if share_poses:
                 run.world.set_pose_sharing_by_distance(eye, detail["distances"], detail["share_step"])
-        if culling is not None and f >= rng.start:
+        # from frame 0 even before the range: the levels' hysteresis makes them depend on the
+        # frames before, and a run of frames A:B gives the frames of the whole run's A:B
+        if culling is not None:
             culling.before(run.world, camera, aspect)
         run.world.step(dt if f else 0.0)
-        if culling is not None and f >= rng.start:
+        if culling is not None:
             culling.after(run.world, camera, aspect)
         t1 = _time.perf_counter()
         if f < rng.start:
             continue
-        frame = renderer.render(run.world, camera, lights)
+        frame = renderer.render(run.world, camera, lights, characters=characters)
         t2 = _time.perf_counter()
         writer.write(frame)
         t3 = _time.perf_counter()

@@ -11,6 +11,8 @@ from systems.blending import BLEND_MODES as _BLEND
 from systems.clock import MODES as _CLOCK
 
 from .errors import ApiError, did_you_mean
+from .impostors import IMPOSTOR_BELOW_PX
+from .lod import PIXEL_ERROR
 from .limits import MAX_FRAMES, MAX_LAYERS, MAX_SIDE
 from .masks import JointMask
 from .placement import Facing, Placement
@@ -691,7 +693,12 @@ LEVEL_OF_DETAIL = Table({
                               "of the one before, cached on disk: oslecs.lod); a character is skinned and drawn at "
                               "the coarsest level whose error stays under pixel_error on screen. 0: full detail "
                               "only"),
-    "pixel_error": number(1.0, low=0.05, high=20,
+    "impostor_below_px": number(IMPOSTOR_BELOW_PX, low=0, high=1000,
+                                doc="characters whose bounding sphere covers fewer pixels than this (its projected "
+                                    "diameter in the output frame) are drawn as camera-facing sprites from an atlas "
+                                    "rendered at the first use of each clip (oslecs.impostors), and not skinned; "
+                                    "0: never", unit="px"),
+    "pixel_error": number(PIXEL_ERROR, low=0.05, high=20,
                           doc="largest distance, in pixels of the output frame, between a character's mesh level "
                               "and its full mesh (an upper bound measured on the bind pose)", unit="px"),
 }, doc="Level of detail by distance from the camera eye, measured every frame. Update-rate optimisation "

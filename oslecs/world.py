@@ -279,13 +279,15 @@ class World(LayerControl, AttachmentControl, AgentControl, FeetControl):
         past a character's model's last is that last one.
 
         A character at level k > 0 is skinned into :meth:`level_vertices` ``(model, k)`` from its
-        next step on; its other levels keep the meshes they last had. With every character at 0
-        (the default) results are exactly those of a world that never used this.
+        next step on; its other levels keep the meshes they last had. Level -1
+        (:data:`oslecs.impostors.IMPOSTOR`): not skinned at all, drawn by a renderer as an
+        impostor. With every character at 0 (the default) results are exactly those of a world
+        that never used this.
         """
         ids = self._check_ids(ids)
-        values = self._numbers(ids, level, "level", "whole numbers >= 0")
-        if np.any(values != np.round(values)) or np.any(values < 0):
-            raise ApiError(f"level: expected whole numbers >= 0, got {level!r}")
+        values = self._numbers(ids, level, "level", "whole numbers >= -1")
+        if np.any(values != np.round(values)) or np.any(values < -1):
+            raise ApiError(f"level: expected whole numbers >= -1 (-1: an impostor), got {level!r}")
         values = values.astype(np.int64)
         slots = self._entities.slot[ids]
         for t in np.unique(slots):

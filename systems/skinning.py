@@ -48,7 +48,8 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     A model with mesh levels (:mod:`oslecs.lod`) skins each row at the level its ``mesh_level``
     names: level 0 into ``vertices`` and ``normals``, level k into its part of ``level_vertices``
     and ``level_normals`` (``runtime.level_offsets``), by the same kernel over that level's
-    vertices; the other levels' meshes of the row are left as they were.
+    vertices; the other levels' meshes of the row are left as they were. Rows at level -1 (drawn
+    as impostors, :mod:`oslecs.impostors`) are not skinned.
 
     Characters are skinned LANES at a time; the last few of a crowd (see SINGLE_MAX) one at a
     time, with the same arithmetic: a character's mesh does not depend on its row or its crowd.
@@ -67,7 +68,7 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     if count == 0:
         return
     stream = STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE
-    if not rt.levels or _all_zero(level):
+    if _all_zero(level):
         _skin(model, rows, single_count(count), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
               rt.bind_positions, rt.bind_normals, rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights,
               rt.skin_scratch(), verts, normals, stream, 3 * rt.num_vertices, 0)

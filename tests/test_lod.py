@@ -167,7 +167,9 @@ def test_characters_are_skinned_at_their_level():
     with pytest.raises(ApiError, match="mesh levels 0 to"):
         world.level_vertices(model, top + 1)
     with pytest.raises(ApiError, match="whole numbers"):
-        world.set_mesh_level(ids[:1], -1)
+        world.set_mesh_level(ids[:1], -2)
+    with pytest.raises(ApiError, match="whole numbers"):
+        world.set_mesh_level(ids[:1], 1.5)
 
 
 def test_levels_are_chosen_by_projected_error_with_hysteresis():
@@ -183,11 +185,11 @@ def test_levels_are_chosen_by_projected_error_with_hysteresis():
         assert choose_levels(errors, [ppu_now], [cur], 1.0).tolist() == [want], (ppu_now, cur)
 
 
-def _grid(model, n, seed=0):
+def _grid(model, n, seed=0, depth=1.5):
     side = int(np.ceil(np.sqrt(n)))
     place = np.tile(np.eye(4), (n, 1, 1))
     place[:, 0, 3] = (np.arange(n) % side - (side - 1) / 2) * 1.5
-    place[:, 2, 3] = -(np.arange(n) // side) * 1.5
+    place[:, 2, 3] = -(np.arange(n) // side) * depth
     world = World()
     clip = "walk" if "walk" in model.clips else next(iter(model.clips))
     dur = model.clips[clip].duration
@@ -197,9 +199,12 @@ def _grid(model, n, seed=0):
 
 @pytest.mark.parametrize("name", ["humanoid", "gltf/khronos/CesiumMan.glb"])
 def test_frames_with_levels_stay_within_the_quality_budget(name):
-    """A crowd receding from the camera drawn with levels chosen at 1 px against full detail."""
+    """A crowd receding from the camera to 60 m, drawn as a run draws it by default (levels within
+    PIXEL_ERROR, impostors below IMPOSTOR_BELOW_PX, culling) against full detail."""
     from benchmarks.quality import IOU_BUDGET, SSIM_BUDGET, frame_quality
     from oslecs.culling import ViewDetail
+    from oslecs.impostors import IMPOSTOR_BELOW_PX
+    from oslecs.lod import PIXEL_ERROR
     from oslecs.render import Renderer
 
     if name == "humanoid":
@@ -212,11 +217,12 @@ def test_frames_with_levels_stay_within_the_quality_budget(name):
         model = load(asset(name))
     lod = with_mesh_levels(model, 4)
     w, h = 320, 180
-    cam = Camera(position=(0.0, 2.5, 6.0), target=(0.0, 0.5, -12.0))
+    cam = Camera(position=(0.0, 2.5, 6.0), target=(0.0, 0.5, -20.0))
     frames = {}
     for tag, m in (("full", model), ("lod", lod)):
-        world, ids = _grid(m, 120)
-        detail = ViewDetail(culling=True, pixel_error=1.0 if tag == "lod" else None, height=h)
+        world, ids = _grid(m, 120, depth=5.5)
+        detail = ViewDetail(culling=True, pixel_error=PIXEL_ERROR if tag == "lod" else None, height=h,
+                            impostor_below_px=IMPOSTOR_BELOW_PX if tag == "lod" else None)
         with Renderer(w, h, ground_size=80.0) as r:
             world.step(0.0)
             for _ in range(3):
@@ -226,8 +232,8 @@ def test_frames_with_levels_stay_within_the_quality_budget(name):
             frames[tag] = r.render(world, cam)
             frames["empty"] = r.render(world, cam, characters=False)
         if tag == "lod":
-            counts = detail.level_counts[m.name]
-            assert counts[0] < 120 and sum(counts[1:]) > 60, counts  # most are drawn coarser
+            counts = detail.level_counts[m.name]  # levels 0, 1, ..., then impostors
+            assert counts[0] < 60 and sum(counts[1:]) > 60, counts  # most are drawn coarser
     q = frame_quality(frames["full"], frames["lod"], frames["empty"])
     assert q["ssim"] >= SSIM_BUDGET and q["iou"] >= IOU_BUDGET, q
     assert q["mae"] > 0  # the levels were drawn

@@ -11,6 +11,7 @@ from numba import njit
 from oslecs import World
 from oslecs.effects import EffectKind
 from oslecs.ground import HeightField
+from oslecs.lod import MeshLevel
 from systems.schedule import BETWEEN_FRAMES, FRAME, REPOSE, TABLE_STATE, check
 from tests.synth import random_model
 
@@ -55,6 +56,8 @@ def _world(rates: bool, sharing: bool):
     """A world with two layers, pre- and post-effects, and, as asked, update rates (with held rows
     that move) and pose sharing among rows of one clip."""
     model = random_model(5, joints=9)
+    # a mesh level (the mesh itself will do): some rows are skinned at it, some are impostors
+    model = dataclasses.replace(model, levels=(MeshLevel(model.mesh, np.arange(model.mesh.num_vertices), 0.0, 0.5),))
     world = World()
     ids = world.spawn(model, 12, clip="c0", time=np.repeat([0.0, 0.5, 1.0], 4))
     world.set_layer(ids, 1, clip="c1", weight=0.5)
@@ -65,6 +68,7 @@ def _world(rates: bool, sharing: bool):
     world.play(ids[:4], "c1", fade_in=0.05, fade_out=0.05)  # fades that start and end
     world.set_ground(HeightField([[0.0, 0.2], [0.1, 0.4]], origin=(-1.0, -1.0), spacing=2.0))  # feet follow it
     world.plant_feet(ids, legs=[["j4", "j5", "j8"], ["j1", "j2", "j3"]])
+    world.set_mesh_level(ids, [0, 1, 0, -1] * 3)
     if rates:
         world.set_update_rate(ids, [1, 2, 3] * 4)
     if sharing:

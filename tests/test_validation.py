@@ -221,7 +221,8 @@ def test_the_estimate_counts_columns_renderer_and_gif_frames(tmp_path):
     parts = dict(memory_estimate(scene))
     model = scene.models["p"]
     rows = next(b for what, b in parts.items() if what.startswith("1,000 characters"))
-    assert rows == 1024 * row_bytes(2, model.skeleton.num_joints, model.mesh.num_vertices)  # capacity doubles from 16
+    levels = sum(level.mesh.num_vertices for level in model.levels)  # [level_of_detail] mesh_levels
+    assert model.levels and rows == 1024 * row_bytes(2, model.skeleton.num_joints, model.mesh.num_vertices, levels)
     gif = dict(memory_estimate(scene, out="x.gif", frames=(0, 100)))
     assert "100 GIF frames held until encoded" in gif
 
