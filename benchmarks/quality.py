@@ -48,13 +48,9 @@ def within_budget(q: dict) -> bool:
 
 def full_detail(scene):
     """``scene`` (an :class:`oslecs.scene.Scene`, read) with every level-of-detail feature that
-    changes pixels off: no mesh levels, no impostors (culling changes none, and stays)."""
-    import dataclasses
-
+    changes pixels off: every character at its full mesh, no impostors (the models keep the levels
+    they were read with, unused; culling changes no pixel, and stays)."""
     scene.data["level_of_detail"].update(mesh_levels=0, impostor_below_px=0)
-    for models in (scene.models, scene.agent_models):
-        for name, model in models.items():
-            models[name] = dataclasses.replace(model, levels=())
     return scene
 
 

@@ -64,7 +64,7 @@ def _camera(view, extent):
 
 
 def bench_one(model, clip, n, resolution, view, lod, frames, warmup, *, pixel_error=PIXEL_ERROR,
-              impostor_below_px=IMPOSTOR_BELOW_PX, keep=False) -> dict:
+              impostor_below_px=IMPOSTOR_BELOW_PX, keep=False, share_step=0.0, instanced=False) -> dict:
     """Medians (ms) of each phase of a frame for one configuration (``model`` with its mesh levels;
     "off" draws it without them); with ``keep``, the last frame and the frame without characters
     are returned too (``"frame"``, ``"empty"``)."""
@@ -75,6 +75,9 @@ def bench_one(model, clip, n, resolution, view, lod, frames, warmup, *, pixel_er
     if not lod:
         model = dataclasses.replace(model, levels=())
     world, ids, extent = _world(model, clip, n)
+    if share_step:
+        world.set_pose_sharing(ids, share_step)
+        world.set_instanced_sharing(instanced)
     camera = _camera(view, extent)
     w, h = resolution
     aspect = w / h
@@ -141,8 +144,17 @@ def bench_render(sizes=RENDER_SIZES, resolutions=RESOLUTIONS, views=("whole", "i
                     rows.append(row)
                 print(f"  {n:>6} {res[0]}x{res[1]} {view:>6}: off {off['total_ms']:.0f} ms, on {on['total_ms']:.0f} "
                       f"ms (SSIM {on['ssim']:.3f}, IoU {on['iou']:.3f})", flush=True)
+    sharing = []  # pose sharing (0.1 s) with and without instanced drawing, LOD on
+    n, res = max(sizes), resolutions[-1]
+    for instanced in (False, True):
+        row = bench_one(model, clip, n, res, "whole", True, frames, warmup, share_step=0.1, instanced=instanced)
+        row["instanced"] = instanced
+        sharing.append(row)
+        print(f"  {n:>6} {res[0]}x{res[1]}  whole, poses shared, instanced {instanced}: {row['total_ms']:.0f} ms",
+              flush=True)
     return {"benchmark": "render", "machine": machine(), "model": name, "clip": clip, "frames": frames,
-            "warmup": warmup, "pixel_error": PIXEL_ERROR, "impostor_below_px": IMPOSTOR_BELOW_PX, "rows": rows}
+            "warmup": warmup, "pixel_error": PIXEL_ERROR, "impostor_below_px": IMPOSTOR_BELOW_PX, "rows": rows,
+            "sharing": sharing}
 
 
 def format_render(report: dict) -> str:
@@ -161,4 +173,13 @@ def format_render(report: dict) -> str:
                      f"{r.get('impostors', 0):,} | {r['animation']:.1f} | {r['skinning']:.1f} | {r['culling']:.1f} | "
                      f"{r['upload']:.1f} | {r['draw']:.1f} | {r['readback']:.1f} | {r['encoding']:.1f} | "
                      f"{r['total_ms']:.1f} | {speed} | {quality} |")
+    if report.get("sharing"):
+        lines += ["", "Pose sharing (share_step 0.1 s, LOD on, whole view): followers skinned, or drawn instanced "
+                      "from their leader's mesh", "",
+                  "| characters | resolution | instanced | animation | skinning | upload | draw | total |",
+                  "|---:|---|---|---:|---:|---:|---:|---:|"]
+        for r in report["sharing"]:
+            lines.append(f"| {r['characters']:,} | {r['resolution']} | {'yes' if r['instanced'] else 'no'} | "
+                         f"{r['animation']:.1f} | {r['skinning']:.1f} | {r['upload']:.1f} | {r['draw']:.1f} | "
+                         f"{r['total_ms']:.1f} |")
     return "\n".join(lines)

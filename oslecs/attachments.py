@@ -215,6 +215,7 @@ class AttachmentControl:
             if table.count:
                 self._place_props(table)
                 table.due = None  # between frames: every row, the held ones with their held local pose
+                table.shared = None  # and each row skinned on its own (none drawn from another's mesh)
                 for stage in REPOSE:
                     stage.run(table, 0.0)
 

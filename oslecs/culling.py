@@ -237,8 +237,11 @@ class ViewDetail:
             skinned &= enabled
             moved = self._known(self._levels, model, ids, -2) != level  # a new level: its mesh is old
             skinned &= level != IMPOSTOR
+            borrowed = np.zeros(n, bool)  # drawn from their leader's mesh (World.set_instanced_sharing)
+            borrowed[world.instanced(model)[0]] = True
+            skinned &= ~borrowed
             stale = ~(skinned | (enabled & ~moved & ~self._known(self._stale, model, ids, False)))
-            late = stale & (level != IMPOSTOR) & in_view(world, model, camera, aspect, planes=planes)
+            late = stale & ~borrowed & (level != IMPOSTOR) & in_view(world, model, camera, aspect, planes=planes)
             if late.any():
                 rows_late = np.flatnonzero(late).astype(np.int64)
                 world.set_skinning(ids[late], True)

@@ -318,11 +318,13 @@ class Renderer:
             else:  # the other levels' batches are kept, hidden
                 parts += [np.zeros(0, np.int64)] * len(model.levels)
             tints = self._row_tints(model, world.ids(model)) if n else None
+            followers, leaders = world.instanced(model) if n else (None, None)
+            sharing = followers is not None and len(followers) > 0
             drew = []
             for k, part in enumerate(parts):
                 key = (id(model), k)
                 batch = self._batches.get(key)
-                if batch is not None and batch.model is not model:
+                if batch is not None and (batch.model is not model or batch.instancing != sharing):
                     self._drop(key)
                     batch = None
                 m = n if part is None else len(part)
@@ -331,13 +333,17 @@ class Renderer:
                 if batch is None or m > batch.capacity:
                     if batch is not None:
                         self._drop(key)
-                    batch = ModelBatch(model, capacity(m), self._material, level=k)
+                    batch = ModelBatch(model, capacity(m), self._material, level=k, instancing=sharing)
                     if batch.mesh is not None:
                         batch.node = self._scene.add(batch.mesh)
                     self._batches[key] = batch
                     rebuilt += 1
                 live.add(key)
-                batch.stream(world, part)
+                if sharing and m:
+                    part = self._stream_shared(world, model, batch, np.arange(n) if part is None else part,
+                                               followers, leaders, tints)
+                else:
+                    batch.stream(world, part)
                 if m:
                     batch.update_colors(tints if part is None else tints[part])
                 drew.append(batch)
@@ -370,6 +376,40 @@ class Renderer:
                              "readback_ms": 1e3 * (t2 - self._gl.draw_done), "total_ms": 1e3 * (t2 - t0),
                              "rebuilt": rebuilt, "culled": culled, "impostors": drawn_far}
         return frame
+
+    def _stream_shared(self, world, model, batch, rows, followers, leaders, tints) -> np.ndarray:
+        """Stream the drawn ``rows`` of a batch whose crowd has characters drawn from another's mesh
+        (:meth:`oslecs.World.set_instanced_sharing`): those whose leader is drawn in the batch with
+        the same tint are instances of the leader's slot, moved by ``P_f @ inv(P_l)``; the others
+        get the leader's mesh so moved into a slot of their own. Returns the rows given slots."""
+        lead = np.full(world.count(model), -1, np.int64)
+        lead[followers] = leaders
+        of = lead[rows]
+        drawn = np.zeros(world.count(model), bool)
+        drawn[rows] = True
+        inst = (of >= 0) & drawn[np.maximum(of, 0)]
+        inst &= np.all(tints[rows] == tints[np.maximum(of, 0)], axis=1)
+        slots = rows[~inst]
+        place = world.placements(model).astype(np.float64)
+        verts = np.array(world.level_vertices(model, batch.level)[slots])
+        nrms = np.array(world.level_normals(model, batch.level)[slots])
+        copy = np.flatnonzero(lead[slots] >= 0)  # followers drawn from a copy of their leader's mesh
+        if len(copy):
+            src = lead[slots[copy]]
+            rel = place[slots[copy]] @ np.linalg.inv(place[src])
+            v = np.asarray(world.level_vertices(model, batch.level)[src], np.float64)
+            verts[copy] = np.einsum("kij,kvj->kvi", rel[:, :3, :3], v) + rel[:, None, :3, 3]
+            nv = np.einsum("kij,kvj->kvi", rel[:, :3, :3], np.asarray(world.level_normals(model, batch.level)[src]))
+            nrms[copy] = nv / np.maximum(np.linalg.norm(nv, axis=2, keepdims=True), 1e-12)
+        batch.stream_arrays(verts, nrms)
+        f = rows[inst]
+        slot_of = np.full(world.count(model), -1, np.int64)
+        slot_of[slots] = np.arange(len(slots))
+        at = slot_of[lead[f]]
+        order = np.argsort(at, kind="stable")
+        rel = place[f[order]] @ np.linalg.inv(place[lead[f[order]]])
+        batch.set_instances(at[order], rel)
+        return slots
 
     def _stream_impostors(self, world, camera, lights, impostors) -> int:
         """Stream the quads of the characters drawn as impostors (one batch per model and clip,

@@ -146,6 +146,23 @@ class GLRenderer(pyrender.Renderer):
         return super()._get_primitive_program(primitive, flags, program_flags)
 
     def _bind_and_draw_primitive(self, primitive, pose, program, flags):
+        if isinstance(primitive, InstancedPrimitive):
+            primitive.upload()
+            if not primitive.groups:
+                return None
+            super()._bind_and_draw_primitive(primitive, pose, program, flags)  # material, lights; draws nothing
+            GL.glBindVertexArray(primitive._vaid)
+            GL.glBindBuffer(GL.GL_ARRAY_BUFFER, primitive._inst)
+            loc = len(primitive._attributes)
+            count = primitive._index_data.size
+            for base, first, n in primitive.groups:
+                for i in range(4):
+                    GL.glVertexAttribPointer(loc + i, 4, GL.GL_FLOAT, GL.GL_FALSE, 16 * _F32,
+                                             ctypes.c_void_p(16 * _F32 * first + 4 * _F32 * i))
+                GL.glDrawElementsInstancedBaseVertex(GL.GL_TRIANGLES, count, GL.GL_UNSIGNED_INT, ctypes.c_void_p(0),
+                                                     n, base)
+            GL.glBindVertexArray(0)
+            return None
         if not getattr(primitive, "overlay", False):
             return super()._bind_and_draw_primitive(primitive, pose, program, flags)
         # Contact shadows lie on the ground: pull them in front of it and let them overlap.
@@ -220,6 +237,40 @@ class SharedPrimitive(pyrender.Primitive):
             self._vaid, self._ebo, self._buffers = None, None, []
 
 
+class InstancedPrimitive(SharedPrimitive):
+    """One character slot's triangles of a batch, drawn once per instance with its own matrix
+    (pyrender's ``inst_m``): for each group of instances of one slot, a draw offset to the slot's
+    vertices (:meth:`GLRenderer._bind_and_draw_primitive`)."""
+
+    def __init__(self, attributes, flags, index_data, material, capacity):
+        super().__init__(attributes, flags, index_data, material)
+        self.capacity = capacity
+        self.groups = []  # (base vertex, first instance, instances)
+        self._inst = None
+
+    def _add_to_context(self):
+        super()._add_to_context()
+        self._inst = self._buffers[0]  # the per-instance matrices, sized for every slot
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, self._inst)
+        GL.glBufferData(GL.GL_ARRAY_BUFFER, self.capacity * 16 * _F32, None, GL.GL_DYNAMIC_DRAW)
+
+    def set_instances(self, slots, matrices, vertices_per_slot) -> None:
+        self.draw_prefix(0)  # pyrender's own draw call draws nothing: the groups are drawn after it
+        self._pending = (np.asarray(slots, np.int64), np.asarray(matrices, np.float32), int(vertices_per_slot))
+        self.groups = [] if not len(slots) else [None]
+
+    def upload(self) -> None:
+        """Stream the matrices (at draw time: the buffer exists once the primitive is in the context)."""
+        slots, matrices, per = self._pending
+        self.groups = []
+        if not len(slots):
+            return
+        _write(self._inst, np.ascontiguousarray(np.transpose(matrices, (0, 2, 1))))  # column-major, as pyrender
+        starts = np.flatnonzero(np.r_[True, slots[1:] != slots[:-1]])
+        ends = np.r_[starts[1:], len(slots)]
+        self.groups = [(int(slots[a]) * per, int(a), int(b - a)) for a, b in zip(starts, ends)]
+
+
 def _new_buffer(nbytes: int, data=None):
     vbo = GL.glGenBuffers(1)
     GL.glBindBuffer(GL.GL_ARRAY_BUFFER, vbo)
@@ -246,10 +297,11 @@ def capacity(n: int) -> int:
 class ModelBatch:
     """The GL buffers and pyrender mesh of one model's crowd (``capacity`` character slots)."""
 
-    def __init__(self, model: Model, capacity: int, materials, level: int = 0):
+    def __init__(self, model: Model, capacity: int, materials, level: int = 0, instancing: bool = False):
         mesh = model.mesh if level == 0 else model.levels[level - 1].mesh
         self.model = model
         self.level = level
+        self.instancing = instancing
         self.capacity = capacity
         self.num_vertices = v = mesh.num_vertices
         self.palette = np.unique(mesh.palette_joints)
@@ -291,8 +343,34 @@ class ModelBatch:
             index = (p.triangles.astype(np.int64)[None] + p.vertex_start + offsets).reshape(-1, 3)
             self.primitives.append(SharedPrimitive(layout, flags, index, materials(p.material, tex)))
             self.tri_count.append(len(p.triangles))
-        self.mesh = pyrender.Mesh(self.primitives, is_visible=bool(self.primitives)) if self.primitives else None
+        self.instanced = []  # per material: one slot's triangles drawn once per instance
+        if instancing:
+            for prim in self.primitives:
+                one = prim._index_data[: self.tri_count[len(self.instanced)]]
+                self.instanced.append(InstancedPrimitive(prim._attributes, prim._flags, one, prim.material,
+                                                         capacity))
+        every = self.primitives + self.instanced
+        self.mesh = pyrender.Mesh(every, is_visible=bool(every)) if every else None
         self.node = None
+
+    def stream_arrays(self, vertices: np.ndarray, normals: np.ndarray) -> int:
+        """Upload ``vertices`` and ``normals (m, V, 3)`` into the first m slots; returns m."""
+        n = len(vertices)
+        if n:
+            _write(self.vbo_pos, vertices)
+            _write(self.vbo_nrm, normals)
+        for prim, t in zip(self.primitives, self.tri_count):
+            prim.draw_prefix(n * t)
+        if self.mesh is not None:
+            self.mesh.is_visible = n > 0 or any(p.groups for p in self.instanced)
+        return n
+
+    def set_instances(self, slots: np.ndarray, matrices: np.ndarray) -> None:
+        """Draw slot ``slots[i]``'s mesh again moved by ``matrices[i] (4, 4)`` (slots ascending)."""
+        for prim in self.instanced:
+            prim.set_instances(slots, matrices, self.num_vertices)
+        if self.mesh is not None and len(slots):
+            self.mesh.is_visible = True
 
     def stream(self, world, rows=None) -> int:
         """Upload this frame's posed vertices and normals at the batch's mesh level, of every
@@ -310,6 +388,8 @@ class ModelBatch:
                 _write(self.vbo_nrm, world.level_normals(self.model, self.level)[rows])
         for prim, t in zip(self.primitives, self.tri_count):
             prim.draw_prefix(n * t)
+        for prim in self.instanced:
+            prim.set_instances(np.zeros(0, np.int64), np.zeros((0, 4, 4)), self.num_vertices)
         if self.mesh is not None:
             self.mesh.is_visible = n > 0
         return n
@@ -328,7 +408,7 @@ class ModelBatch:
         self.row_tint[lo:hi] = rows_tint[lo:hi]
 
     def set_bounds(self, lo, hi) -> None:
-        for prim in self.primitives:
+        for prim in self.primitives + self.instanced:
             prim.set_bounds(lo, hi)
         if self.mesh is not None:
             self.mesh._bounds = None

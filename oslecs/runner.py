@@ -519,6 +519,8 @@ def _play(run: Run, renderer, writer, rng: range, dt: float, aspect: float, ligh
     """Step the world through frames ``0 .. rng.stop - 1`` and render and write those in ``rng``,
     checking for a signal before each (``timings``: seconds per frame of each phase)."""
     reduce_rates, share_poses = max(detail["update_every"]) > 1, max(detail["share_step"]) > 0
+    if share_poses:  # characters sharing a pose are drawn from one skinned mesh, instanced
+        run.world.set_instanced_sharing(True)
     culling = None
     levels = detail["mesh_levels"] and any(model.levels for model in run.scene.models.values())
     if (detail["culling"] and renderer.culling) or levels or detail["impostor_below_px"]:

@@ -57,6 +57,8 @@ class Table:
         self.pose_sharing = False  # some row may have share_step > 0 (systems.pose_sharing)
         self.shared = None  # this frame's shared poses, written by share_poses
         self.skin_due = None  # held rows moved this frame (systems.update_rate.move_held_poses)
+        self.instance_shared = False  # followers of shared poses drawn from their leader's mesh
+        self.instanced = None  # this frame's such rows (systems.skinning.instanced_followers)
         self.reserve(_MIN_CAPACITY)
 
     @property
@@ -149,9 +151,9 @@ class TableView:
         self.runtime, self.columns, self.count, self.time = runtime, columns, count, time
         self.effects = ()
         self.feet = self.ground = None
-        self.reduced_rate = self.pose_sharing = False
+        self.reduced_rate = self.pose_sharing = self.instance_shared = False
         self.frame = 0
-        self.due = self.shared = self.skin_due = None
+        self.due = self.shared = self.skin_due = self.instanced = None
         self.entity = None
 
 

@@ -50,6 +50,7 @@ class World(LayerControl, AttachmentControl, AgentControl, FeetControl):
         self.memory = MemoryBudget(max_memory, in_use=lambda: sum(t.nbytes for t in self._table_list))
         self._tables: dict[int, Table] = {}
         self._table_list: list[Table] = []
+        self._instance_shared = False  # World.set_instanced_sharing
         self._entities = Entities()  # each id's table slot (an index into _table_list) and row
         self._effect_kinds = None  # name -> EffectKind, the built-in ones first (created on first use)
         self._attachments = {}  # (id(parent model), id(prop model)) -> AttachmentGroup
@@ -74,6 +75,7 @@ class World(LayerControl, AttachmentControl, AgentControl, FeetControl):
         if t is None:
             t = Table(model, self._layers, self.memory)
             t.ground = self._ground
+            t.instance_shared = self._instance_shared
             self._tables[id(model)] = t
             self._table_list.append(t)
         return t
@@ -375,6 +377,31 @@ class World(LayerControl, AttachmentControl, AgentControl, FeetControl):
         for table in self._set_per_character(ids, "share_step", values):
             table.pose_sharing = bool(np.any(table.columns["share_step"][: table.count] > 0))
             table.shared = None
+
+    def set_instanced_sharing(self, on: bool = True, model: Model | None = None) -> None:
+        """Draw characters that take a shared pose from their leader's mesh (the one sampled),
+        moved by their own placement, instead of skinning their own (``model``'s, or every
+        model's): :class:`oslecs.render.Renderer` draws them instanced. Characters with effects
+        or planted feet are still skinned (their pose changes after the copy).
+
+        While on, :meth:`vertices` and :meth:`normals` of such a character hold its last own
+        mesh, not this frame's: :meth:`instanced` names them and their leaders.
+        """
+        if model is None:
+            self._instance_shared = bool(on)  # and the tables of models spawned later
+        for table in self._table_list if model is None else [self.table(model)]:
+            table.instance_shared = bool(on)
+            table.instanced = None
+
+    def instanced(self, model: Model) -> tuple:
+        """``(rows (k,), leaders (k,))``: the characters of ``model`` drawn from another's mesh this
+        frame (:meth:`set_instanced_sharing`), as table rows (the order of :meth:`ids`); each one's
+        mesh is its leader's moved by ``placements[row] @ inv(placements[leader])``."""
+        table = self.table(model)
+        inst = table.instanced
+        if inst is None or inst[0] != table.count:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return inst[1].copy(), inst[2].copy()
 
     def set_pose_sharing_by_distance(self, eye: ArrayLike, distances: ArrayLike, step: ArrayLike,
                                      model: Model | None = None) -> None:

@@ -21,8 +21,9 @@ from .update_rate import move_held_poses, schedule_updates
 _LOCAL = ("local_translation", "local_rotation", "local_scale")
 _SAMPLED = ("layer_translation", "layer_rotation", "layer_scale")
 
-#: A table's state besides its columns, by name: what it is and who sets it. The first eight are
-#: set between frames (by the World or a stage of the previous frame); the others within a frame.
+#: A table's state besides its columns, by name: what it is and who sets it. Those of
+#: BETWEEN_FRAMES are set between frames (by the World or a stage of the previous frame); the
+#: others within a frame.
 TABLE_STATE = {
     "time": "world time of this frame, seconds (World.step)",
     "entity": "entity id of each row (World.spawn, World.despawn)",
@@ -35,8 +36,12 @@ TABLE_STATE = {
     "due": "this frame's due rows: None (every row) or (count, rows) (schedule_updates)",
     "skin_due": "held rows moved this frame, skinned too: None or (count, rows) (move_held_poses)",
     "shared": "this frame's shared poses: None or (count, pose rows, followers, leaders) (share_poses)",
+    "instance_shared": "rows that take a shared pose are drawn from their leader's mesh, not skinned "
+                       "(World.set_instanced_sharing)",
+    "instanced": "this frame's rows drawn from another's mesh: None or (count, followers, leaders) (skin_meshes)",
 }
-BETWEEN_FRAMES = ("time", "entity", "effects", "feet", "ground", "reduced_rate", "pose_sharing", "frame")
+BETWEEN_FRAMES = ("time", "entity", "effects", "feet", "ground", "reduced_rate", "pose_sharing", "frame",
+                  "instance_shared")
 
 
 @dataclass(frozen=True)
@@ -96,7 +101,8 @@ FRAME = (
           writes=("placement_posed", "world_matrices"), state_reads=("due",), state_writes=("skin_due",),
           rows="held rows whose placement changed", repose=True),
     Stage("skin_meshes", skin_meshes, "skin", reads=("world_matrices", "skin_enabled", "mesh_level"),
-          writes=("vertices", "normals", "level_vertices", "level_normals"), state_reads=("due", "skin_due"),
+          writes=("vertices", "normals", "level_vertices", "level_normals"),
+          state_reads=("due", "skin_due", "instance_shared", "shared", "effects", "feet"), state_writes=("instanced",),
           rows="due rows and moved held rows, skinning on", repose=True),
 )
 

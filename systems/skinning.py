@@ -49,7 +49,9 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     names: level 0 into ``vertices`` and ``normals``, level k into its part of ``level_vertices``
     and ``level_normals`` (``runtime.level_offsets``), by the same kernel over that level's
     vertices; the other levels' meshes of the row are left as they were. Rows at level -1 (drawn
-    as impostors, :mod:`oslecs.impostors`) are not skinned.
+    as impostors, :mod:`oslecs.impostors`) are not skinned. With ``table.instance_shared``, rows
+    that took a shared pose are not skinned either: ``table.instanced`` lists them with the row
+    whose mesh they are drawn from (:func:`instanced_followers`).
 
     Characters are skinned LANES at a time; the last few of a crowd (see SINGLE_MAX) one at a
     time, with the same arithmetic: a character's mesh does not depend on its row or its crowd.
@@ -64,6 +66,13 @@ def skin_meshes(table, dt: float = 0.0) -> None:
         rows = ALL_ROWS if _all_set(enabled) else np.flatnonzero(enabled).astype(np.int64)
     else:
         rows = due[enabled[due] != 0]
+    table.instanced = None
+    if getattr(table, "instance_shared", False):
+        table.instanced = inst = instanced_followers(table, enabled, level)
+        if inst is not None and len(inst[1]):
+            keep = np.ones(n, np.bool_)
+            keep[inst[1]] = False
+            rows = np.flatnonzero(keep & (enabled != 0)).astype(np.int64) if rows is ALL_ROWS else rows[keep[rows]]
     count = n if rows is ALL_ROWS else rows.shape[0]
     if count == 0:
         return
@@ -86,6 +95,28 @@ def skin_meshes(table, dt: float = 0.0) -> None:
         _skin(model, at, single_count(len(at)), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
               data.bind_positions, data.bind_normals, data.skin_count, data.skin_visit, data.skin_joints,
               data.skin_weights, rt.skin_scratch(), out_v, out_n, stream, 3 * out_v.shape[1], offset)
+
+
+def instanced_followers(table, enabled, level):
+    """``(count, followers (k,), leaders (k,))``: the rows that took a shared pose
+    (:mod:`systems.pose_sharing`) whose mesh is their leader's moved by ``placement[f] @
+    inv(placement[l])``, so they need no skinning of their own: both skinned and at one mesh level,
+    neither in an effect group nor planting feet (which change a row's pose after the copy);
+    None without shared poses this frame."""
+    from .pose_sharing import _current
+
+    shared = _current(table)
+    if shared is None or not len(shared[2]):
+        return None
+    f, lead = shared[2], shared[3]
+    ok = (enabled[f] != 0) & (enabled[lead] != 0) & (level[f] == level[lead]) & (level[f] >= 0)
+    own = [g.rows for g in table.effects] + ([table.feet.rows] if table.feet is not None else [])
+    if own:
+        mine = np.zeros(table.count, np.bool_)
+        for r in own:
+            mine[r] = True
+        ok &= ~mine[f] & ~mine[lead]
+    return (table.count, f[ok], lead[ok])
 
 
 def single_count(count: int) -> int:

@@ -259,5 +259,9 @@ def test_bench_render_times_each_phase_with_lod_off_and_on(tmp_path, capsys):
         assert all(r[k] >= 0 for k in ("animation", "skinning", "culling", "upload", "draw", "readback", "encoding"))
         assert r["draw"] > 0 and 0 <= r["drawn"] <= 6
         assert (r["culling"] == 0) == (r["lod"] == "off")
-    assert "| 6 | 640x360 | whole | off |" in capsys.readouterr().out
+        if r["lod"] == "on":  # its last frame against the same frame at full detail
+            assert 0 < r["ssim"] <= 1 and 0 <= r["iou"] <= 1 and r["mae"] >= 0
+    assert [r["instanced"] for r in report["sharing"]] == [False, True]
+    printed = capsys.readouterr().out
+    assert "| 6 | 640x360 | whole | off |" in printed and "Pose sharing" in printed
     assert main(["bench", "--render", "--sizes", "0", "--out", str(tmp_path / "x.json")]) == 2

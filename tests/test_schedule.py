@@ -73,6 +73,7 @@ def _world(rates: bool, sharing: bool):
         world.set_update_rate(ids, [1, 2, 3] * 4)
     if sharing:
         world.set_pose_sharing(ids[6:], 0.25)
+        world.set_instanced_sharing(True)
     return world, world.table(model)
 
 
@@ -110,8 +111,8 @@ def test_each_stage_touches_exactly_the_columns_and_state_it_declares():
 
 def test_the_frame_and_the_repose_path_read_only_what_is_there():
     assert check() == []
-    # a re-pose runs between frames, after World._repose cleared the due rows
-    assert check(REPOSE, BETWEEN_FRAMES + ("due", "skin_due")) == []
+    # a re-pose runs between frames, after World._repose cleared the due rows and the shared poses
+    assert check(REPOSE, BETWEEN_FRAMES + ("due", "skin_due", "shared")) == []
     assert [s.name for s in REPOSE] == [s.name for s in FRAME[[s.name for s in FRAME].index("local_to_model"):]]
 
 
