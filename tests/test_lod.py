@@ -252,3 +252,14 @@ def test_a_model_with_levels_at_level_0_draws_todays_frame():
         with Renderer(160, 90, ground_size=30.0) as r:
             out.append(r.render(world, cam))
     assert np.array_equal(out[0], out[1])
+
+
+@pytest.mark.parametrize("name", ["demo.toml", "crossing.toml"])
+def test_scene_frames_with_level_of_detail_stay_within_the_budget(name):
+    """A scene file's frames drawn with its level-of-detail defaults against full detail."""
+    from benchmarks.quality import IOU_BUDGET, SSIM_BUDGET, scene_quality
+    from tests.shared import ROOT
+
+    q = scene_quality(ROOT / "scenes" / name, frames=(0, 4), resolution=(320, 180))
+    assert q["frames"] == 4
+    assert q["ssim"] >= SSIM_BUDGET and q["iou"] >= IOU_BUDGET, q

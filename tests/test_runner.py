@@ -118,13 +118,13 @@ def test_level_of_detail_poses_far_characters_less_often(tmp_path, monkeypatch, 
     seen = []
     original = render.Renderer.render
 
-    def record(self, world, camera, lights=None):
+    def record(self, world, camera, lights=None, **kw):
         (model,) = world.models
         table = world.table(model)
         eye = np.asarray(camera.position)
         far = np.linalg.norm(table.columns["placement"][: table.count, :3, 3] - eye, axis=1)
         seen.append((far, world.update_rates(model).copy(), table.columns["update_due"][: table.count].copy()))
-        return original(self, world, camera, lights)
+        return original(self, world, camera, lights, **kw)
 
     monkeypatch.setattr(render.Renderer, "render", record)
     text = SMALL.replace("count = 4", "count = 8").replace("\n[output]", f"\n[level_of_detail]\n{bands}\n\n[output]")
@@ -144,12 +144,12 @@ def test_level_of_detail_shares_far_characters_poses(tmp_path, monkeypatch):
     seen = []
     original = render.Renderer.render
 
-    def record(self, world, camera, lights=None):
+    def record(self, world, camera, lights=None, **kw):
         (model,) = world.models
         table = world.table(model)
         far = np.linalg.norm(table.columns["placement"][: table.count, :3, 3] - np.asarray(camera.position), axis=1)
         seen.append((far, table.columns["share_step"][: table.count].copy(), world.pose_sharing_counts(model)))
-        return original(self, world, camera, lights)
+        return original(self, world, camera, lights, **kw)
 
     monkeypatch.setattr(render.Renderer, "render", record)
     bands = "distances = [6.2]\nshare_step = [0, 0.5]"
