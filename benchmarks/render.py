@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oslecs.impostors import IMPOSTOR_BELOW_PX
+from oslecs.impostors import IMPOSTOR_BELOW_PX, IMPOSTOR_SHARE
 from oslecs.lod import PIXEL_ERROR
 
 from .machine import machine
@@ -64,7 +64,8 @@ def _camera(view, extent):
 
 
 def bench_one(model, clip, n, resolution, view, lod, frames, warmup, *, pixel_error=PIXEL_ERROR,
-              impostor_below_px=IMPOSTOR_BELOW_PX, keep=False, share_step=0.0, instanced=False) -> dict:
+              impostor_below_px=IMPOSTOR_BELOW_PX, impostor_share=IMPOSTOR_SHARE, keep=False, share_step=0.0,
+              instanced=False) -> dict:
     """Medians (ms) of each phase of a frame for one configuration (``model`` with its mesh levels;
     "off" draws it without them); with ``keep``, the last frame and the frame without characters
     are returned too (``"frame"``, ``"empty"``)."""
@@ -81,8 +82,8 @@ def bench_one(model, clip, n, resolution, view, lod, frames, warmup, *, pixel_er
     camera = _camera(view, extent)
     w, h = resolution
     aspect = w / h
-    culling = ViewDetail(pixel_error=pixel_error, height=h, impostor_below_px=impostor_below_px or None) \
-        if lod else None
+    culling = ViewDetail(pixel_error=pixel_error, height=h, impostor_below_px=impostor_below_px or None,
+                         impostor_share=impostor_share) if lod else None
     phases = {k: [] for k in ("animation", "skinning", "culling", "upload", "draw", "readback", "encoding")}
     culled, far = [], []
     with tempfile.TemporaryDirectory(prefix="oslecs-bench-") as tmp, \
@@ -153,7 +154,8 @@ def bench_render(sizes=RENDER_SIZES, resolutions=RESOLUTIONS, views=("whole", "i
         print(f"  {n:>6} {res[0]}x{res[1]}  whole, poses shared, instanced {instanced}: {row['total_ms']:.0f} ms",
               flush=True)
     return {"benchmark": "render", "machine": machine(), "model": name, "clip": clip, "frames": frames,
-            "warmup": warmup, "pixel_error": PIXEL_ERROR, "impostor_below_px": IMPOSTOR_BELOW_PX, "rows": rows,
+            "warmup": warmup, "pixel_error": PIXEL_ERROR, "impostor_below_px": IMPOSTOR_BELOW_PX,
+            "impostor_share": IMPOSTOR_SHARE, "rows": rows,
             "sharing": sharing}
 
 

@@ -25,7 +25,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit, prange
 
-from .impostors import IMPOSTOR
+from .impostors import IMPOSTOR, IMPOSTOR_SHARE
 from .lod import HYSTERESIS, choose_levels
 
 __all__ = ["frustum_planes", "in_view", "skin_reach", "spheres", "ViewDetail"]
@@ -150,13 +150,19 @@ class ViewDetail:
         Characters whose bounding sphere's projected diameter is under this many pixels are
         drawn as impostors (:mod:`oslecs.impostors`) and not skinned (back to a mesh above
         :data:`oslecs.lod.HYSTERESIS` times as many); None: no impostors.
+    impostor_share : float
+        At most this share of the drawn characters' projected area (diameter squared) is drawn
+        as impostors, the smallest characters first: a sprite keeps about 80-90% of a small
+        character's silhouette pixels, so this bounds what impostors cost a frame's silhouette
+        (:data:`oslecs.impostors.IMPOSTOR_SHARE`).
     """
 
     def __init__(self, culling: bool = True, pixel_error: float | None = None, height: int = 720,
-                 impostor_below_px: float | None = None):
+                 impostor_below_px: float | None = None, impostor_share: float = IMPOSTOR_SHARE):
         self.culling = bool(culling)
         self.pixel_error = None if pixel_error is None else float(pixel_error)
         self.impostor_below_px = None if impostor_below_px is None else float(impostor_below_px)
+        self.impostor_share = float(impostor_share)
         self.height = int(height)
         self._centres = {}  # id(model) -> (n, 3) sphere centres at the last step
         self._stale = {}  # id(model) -> (entity ids (n,), mesh not of the current pose (n,) bool)
@@ -176,6 +182,7 @@ class ViewDetail:
             if not n or model.mesh is None:
                 continue
             centre, radius, scale = spheres(world, model, scales=True)
+            seen = None
             if self.culling:
                 last = self._centres.get(id(model))
                 # twice each one's last move (or its radius, not knowing it): it moves about as much again
@@ -200,7 +207,15 @@ class ViewDetail:
                 pixels = 2.0 * radius * focal / depth
                 limit = np.where(current == IMPOSTOR, self.impostor_below_px,
                                  self.impostor_below_px / HYSTERESIS)
-                levels = np.where(pixels < limit, IMPOSTOR, levels).astype(np.int8)
+                far = pixels < limit
+                if self.impostor_share < 1.0:  # the smallest first, up to a share of the drawn area
+                    drawn = seen if self.culling else np.ones(n, bool)
+                    area = np.where(drawn, pixels * pixels, 0.0)
+                    pick = np.flatnonzero(far & drawn)
+                    pick = pick[np.argsort(pixels[pick], kind="stable")]
+                    over = pick[np.cumsum(area[pick]) > self.impostor_share * area.sum()]
+                    far[over] = False
+                levels = np.where(far, IMPOSTOR, levels).astype(np.int8)
             world.set_mesh_level(world.ids(model), levels)
             counts = np.bincount(levels + 1, minlength=len(rt.levels) + 2).tolist()
             self.level_counts[model.name] = counts[1:] + [counts[0]]  # levels 0..L, then impostors

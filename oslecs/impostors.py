@@ -32,8 +32,13 @@ __all__ = ["IMPOSTOR", "Atlas", "build_atlas", "quads"]
 #: ``mesh_level`` of a character drawn as an impostor (not skinned).
 IMPOSTOR = -1
 #: ``[level_of_detail] impostor_below_px``'s default: the projected bounding-sphere diameter below
-#: which a character is an impostor (chosen with benchmarks/quality.py, RESULTS.md "Rendering at scale").
-IMPOSTOR_BELOW_PX = 12.0
+#: which a character may be an impostor (within IMPOSTOR_SHARE; RESULTS.md "Rendering at scale").
+IMPOSTOR_BELOW_PX = 24.0
+#: ``[level_of_detail] impostor_share``'s default: the largest share of the drawn characters'
+#: projected area drawn as impostors (the smallest first). A sprite keeps 80-90% of a small
+#: character's silhouette pixels (an isolated 25 px CesiumMan: IoU 0.80-0.84 against its mesh);
+#: a cap at 2% cost 10,000 CesiumMan seen whole at 640x360 0.8% of their frame's silhouette IoU.
+IMPOSTOR_SHARE = 0.02
 TILE = 64
 AZIMUTHS = 16
 ELEVATIONS = (0.0, 20.0, 40.0, 60.0)  # degrees above the horizon the sprites are seen from

@@ -528,7 +528,8 @@ def _play(run: Run, renderer, writer, rng: range, dt: float, aspect: float, ligh
 
         culling = ViewDetail(culling=detail["culling"] and renderer.culling,
                              pixel_error=detail["pixel_error"] if levels else None, height=renderer.height,
-                             impostor_below_px=detail["impostor_below_px"] or None)
+                             impostor_below_px=detail["impostor_below_px"] or None,
+                             impostor_share=detail["impostor_share"])
     for f in range(rng.stop):
         interrupts.check()
         t0 = _time.perf_counter()

@@ -11,7 +11,7 @@ from systems.blending import BLEND_MODES as _BLEND
 from systems.clock import MODES as _CLOCK
 
 from .errors import ApiError, did_you_mean
-from .impostors import IMPOSTOR_BELOW_PX
+from .impostors import IMPOSTOR_BELOW_PX, IMPOSTOR_SHARE
 from .lod import PIXEL_ERROR
 from .limits import MAX_FRAMES, MAX_LAYERS, MAX_SIDE
 from .masks import JointMask
@@ -698,6 +698,10 @@ LEVEL_OF_DETAIL = Table({
                                     "diameter in the output frame) are drawn as camera-facing sprites from an atlas "
                                     "rendered at the first use of each clip (oslecs.impostors), and not skinned; "
                                     "0: never", unit="px"),
+    "impostor_share": number(IMPOSTOR_SHARE, low=0, high=1,
+                             doc="at most this share of the drawn characters' projected area is drawn as impostors, "
+                                 "the smallest characters first (a sprite keeps 80-90% of a small character's "
+                                 "silhouette pixels: this bounds what impostors cost a frame)"),
     "pixel_error": number(PIXEL_ERROR, low=0.05, high=20,
                           doc="largest distance, in pixels of the output frame, between a character's mesh level "
                               "and its full mesh (an upper bound measured on the bind pose)", unit="px"),

@@ -89,7 +89,7 @@ def test_far_characters_become_impostors_are_not_skinned_and_come_back_current(m
     world.spawn(model, n, clip="walk", time=np.linspace(0, 0.5, n), placement=place)
     world.step(0.0)
     cam = Camera(position=(0.0, 1.5, 6.0), target=(0.0, 1.0, -10.0))
-    detail = ViewDetail(culling=False, height=180, impostor_below_px=20.0)
+    detail = ViewDetail(culling=False, height=180, impostor_below_px=20.0, impostor_share=1.0)
     detail.before(world, cam, 16 / 9)
     levels = world.mesh_levels(model).copy()
     assert levels[0] == 0 and levels[-1] == IMPOSTOR, levels
@@ -129,5 +129,29 @@ def test_bad_impostor_thresholds_are_pinpointed(tmp_path):
     with pytest.raises(SceneError, match=r"level_of_detail.impostor_below_px: expected a number .* \(line 7\)"):
         read_scene(path)
     path.write_text(path.read_text().replace("impostor_below_px = -3", "mesh_levels = 9"))
-    with pytest.raises(SceneError, match=r"level_of_detail.mesh_levels: expected an integer between 0 and 6, got 9 \(line 7\)"):
+    with pytest.raises(SceneError, match=r"level_of_detail.mesh_levels: expected an integer between 0 and 6, "
+                                         r"got 9 \(line 7\)"):
         read_scene(path)
+
+
+def test_impostors_take_at_most_their_share_of_the_drawn_area_smallest_first(model):
+    world = World()
+    n = 50
+    place = np.tile(np.eye(4), (n, 1, 1))
+    place[:, 0, 3] = (np.arange(n) % 10 - 4.5) * 3.0
+    place[:, 2, 3] = -40.0 - np.arange(n) * 0.5  # all small, each a little farther than the one before
+    world.spawn(model, n, clip="walk", placement=place)
+    world.step(0.0)
+    cam = Camera(position=(0.0, 2.0, 0.0), target=(0.0, 1.0, -60.0))
+    for share in (0.0, 0.1, 0.5, 1.0):
+        detail = ViewDetail(culling=False, height=180, impostor_below_px=100.0, impostor_share=share)
+        world.set_mesh_level(world.ids(model), 0)
+        detail.before(world, cam, 16 / 9)
+        far = world.mesh_levels(model) == IMPOSTOR
+        if share == 1.0:
+            assert far.all()
+        else:
+            assert far.sum() <= share * n * 1.3 + 1  # similar sizes: about the share by count
+            if far.any():
+                assert np.flatnonzero(far).min() > np.flatnonzero(~far).max() - 10  # the farthest ones
+        assert (share == 0.0) == (not far.any())
