@@ -1,5 +1,7 @@
 """Impostors: far characters drawn as camera-facing textured quads from a sprite atlas.
 
+(The atlas is drawn by :func:`oslecs.render.build_atlas`; this module holds what needs no GL.)
+
 An atlas is made per model and clip the first time a renderer needs it: the model alone, lit by
 the frame's lights, rendered from ``AZIMUTHS`` directions around it at each of ``ELEVATIONS``
 heights, at ``PHASES`` times through the clip, each into a ``TILE`` x ``TILE`` sprite (a narrow
@@ -23,11 +25,9 @@ not skinned, and their joints are still animated (contact shadows, attachments, 
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-__all__ = ["IMPOSTOR", "Atlas", "build_atlas", "quads"]
+__all__ = ["IMPOSTOR", "IMPOSTOR_BELOW_PX", "IMPOSTOR_SHARE", "Atlas", "quads"]
 
 #: ``mesh_level`` of a character drawn as an impostor (not skinned).
 IMPOSTOR = -1
@@ -71,7 +71,7 @@ class Atlas:
         self.crops = crops
 
 
-def _frame_bounds(model, clip) -> tuple:
+def frame_bounds(model, clip) -> tuple:
     """``(centre (3,), half)``: a model-space point and a radius around it that holds the skinned
     mesh at every phase of the clip (so its square frames the character from any direction)."""
     from .world import World
@@ -87,66 +87,7 @@ def _frame_bounds(model, clip) -> tuple:
     return c0, half
 
 
-def build_atlas(model, clip: str, lights=None, *, tile: int = TILE) -> Atlas:
-    """The sprites of ``model`` playing ``clip`` under ``lights`` (None: the default lights).
-
-    Drawn three frames per elevation: a grid of AZIMUTHS x PHASES copies of the character, each
-    turned and posed for its sprite, seen from far away through a narrow field of view (so nearly
-    orthographic that every tile frames its copy the same way), by a camera on the +Z side."""
-    from .camera import Camera
-    from .render import Renderer
-    from .world import World
-
-    c0, half = _frame_bounds(model, clip)
-    dur = max(model.clips[clip].duration, 1e-6)
-    cols, rows = AZIMUTHS, PHASES
-    side = 2.0 * half  # a tile, in model units
-    reach = side * max(cols, rows)
-    distance = 60.0 * reach
-    fov = math.degrees(2.0 * math.atan(0.5 * rows * side / distance))
-    base = np.zeros((len(ELEVATIONS) * rows * tile, cols * tile, 4), np.uint8)
-    fixed = np.zeros_like(base)
-    world = World()
-    n = cols * rows
-    az = 2.0 * np.pi * (np.arange(n) % cols) / cols  # the camera's direction in the copy's own frame
-    times = (np.arange(n) // cols + 0.5) / rows * dur
-    ids = world.spawn(model, n, clip=clip, time=times, speed=0.0)
-    turn = np.tile(np.eye(4), (n, 1, 1))  # about +Y by -az: the camera (on +Z) is then at az in the copy's frame
-    turn[:, 0, 0], turn[:, 0, 2], turn[:, 2, 0], turn[:, 2, 2] = np.cos(az), -np.sin(az), np.sin(az), np.cos(az)
-    col = np.arange(n) % cols - (cols - 1) / 2
-    row = np.arange(n) // cols - (rows - 1) / 2
-    table = world.table(model)
-    with Renderer(cols * tile, rows * tile, ground=False, shadows="none", background=(0.0, 0.0, 0.0)) as r:
-        for e, elev in enumerate(ELEVATIONS):
-            el = math.radians(elev)
-            d = np.array([0.0, math.sin(el), math.cos(el)])  # toward the camera
-            right = np.array([1.0, 0.0, 0.0])
-            up = np.cross(d, right)
-            grid = col[:, None] * side * right + (-row)[:, None] * side * up  # row 0 at the top
-            place = turn.copy()
-            place[:, :3, 3] = grid - np.einsum("nij,j->ni", turn[:, :3, :3], c0)
-            table.columns["placement"][:n] = place
-            world.step(0.0)
-            cam = Camera(position=tuple(distance * d), target=(0.0, 0.0, 0.0), yfov_deg=fov,
-                         znear=distance - reach, zfar=distance + reach)
-            r.clear_tint()
-            r._scene.bg_color = np.array([0.0, 0.0, 0.0, 1.0])
-            black = r.render(world, cam, lights).astype(np.int16)
-            r._scene.bg_color = np.array([1.0, 1.0, 1.0, 1.0])
-            white = r.render(world, cam, lights).astype(np.int16)
-            r.set_tint(model, ids, (0.0, 0.0, 0.0))
-            r._scene.bg_color = np.array([0.0, 0.0, 0.0, 1.0])
-            untinted = r.render(world, cam, lights)
-            alpha = np.clip(255 - (white - black).max(axis=2), 0, 255).astype(np.uint8)
-            block = slice(e * rows * tile, (e + 1) * rows * tile)
-            base[block, :, :3] = np.minimum(black, alpha[..., None])
-            base[block, :, 3] = alpha
-            fixed[block, :, :3] = np.minimum(untinted, alpha[..., None])
-            fixed[block, :, 3] = alpha
-    return Atlas(base, fixed, c0, half, cols, tile, _crops(base[..., 3], tile))
-
-
-def _crops(alpha: np.ndarray, tile: int) -> np.ndarray:
+def crops(alpha: np.ndarray, tile: int) -> np.ndarray:
     """``(tiles, 4) float64``: each tile's covered rectangle ``(x0, y0, x1, y1)`` in fractions of the
     tile (x right, y down), one texel of margin; an empty tile gets an empty rectangle."""
     h, w = alpha.shape

@@ -16,6 +16,7 @@ set): Mesa's llvmpipe on machines without a GPU, the GPU where there is one.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import TYPE_CHECKING
 
@@ -26,15 +27,16 @@ from .camera import DEFAULT_LIGHTS, AmbientLight, Camera, DirectionalLight, Poin
 from .culling import frustum_planes, in_view
 from .errors import ApiError
 from .limits import MAX_SIDE
+from .impostors import (AZIMUTHS, ELEVATIONS, IMPOSTOR, PHASES, TILE, Atlas, crops, dominant_layers, frame_bounds,
+                        quads)
 from .model import Model
-from .impostors import IMPOSTOR
 from .render_gl import (ContactBatch, FixedCamera, GLRenderer, ImpostorBatch, ModelBatch, RenderFlags, capacity,
                         decode_texture, make_platform, pyrender, release_platform)
 
 if TYPE_CHECKING:
     from .world import World
 
-__all__ = ["Renderer", "Camera", "DirectionalLight", "PointLight", "AmbientLight", "DEFAULT_LIGHTS"]
+__all__ = ["Renderer", "Camera", "DirectionalLight", "PointLight", "AmbientLight", "DEFAULT_LIGHTS", "build_atlas"]
 
 _BLOB_ALPHA = 0.55  # darkness of a contact shadow at its centre
 _SHADOWS = ("contact", "none", "directional")
@@ -414,8 +416,6 @@ class Renderer:
     def _stream_impostors(self, world, camera, lights, impostors) -> int:
         """Stream the quads of the characters drawn as impostors (one batch per model and clip,
         atlases made on first use); returns how many."""
-        from .impostors import build_atlas, dominant_layers, quads
-
         view = camera.view_matrix()
         self._gl.view_projection = (camera.projection_matrix(self.width / self.height) @ view).astype(np.float32)
         used, total = [], 0
@@ -550,3 +550,58 @@ class Renderer:
         self._contact.stream(centre, radius, alpha)
 
 
+def build_atlas(model, clip: str, lights=None, *, tile: int = TILE) -> Atlas:
+    """The sprites of ``model`` playing ``clip`` under ``lights`` (None: the default lights).
+
+    Drawn three frames per elevation: a grid of AZIMUTHS x PHASES copies of the character, each
+    turned and posed for its sprite, seen from far away through a narrow field of view (so nearly
+    orthographic that every tile frames its copy the same way), by a camera on the +Z side."""
+    from .world import World
+
+    c0, half = frame_bounds(model, clip)
+    dur = max(model.clips[clip].duration, 1e-6)
+    cols, rows = AZIMUTHS, PHASES
+    side = 2.0 * half  # a tile, in model units
+    reach = side * max(cols, rows)
+    distance = 60.0 * reach
+    fov = math.degrees(2.0 * math.atan(0.5 * rows * side / distance))
+    base = np.zeros((len(ELEVATIONS) * rows * tile, cols * tile, 4), np.uint8)
+    fixed = np.zeros_like(base)
+    world = World()
+    n = cols * rows
+    az = 2.0 * np.pi * (np.arange(n) % cols) / cols  # the camera's direction in the copy's own frame
+    times = (np.arange(n) // cols + 0.5) / rows * dur
+    ids = world.spawn(model, n, clip=clip, time=times, speed=0.0)
+    turn = np.tile(np.eye(4), (n, 1, 1))  # about +Y by -az: the camera (on +Z) is then at az in the copy's frame
+    turn[:, 0, 0], turn[:, 0, 2], turn[:, 2, 0], turn[:, 2, 2] = np.cos(az), -np.sin(az), np.sin(az), np.cos(az)
+    col = np.arange(n) % cols - (cols - 1) / 2
+    row = np.arange(n) // cols - (rows - 1) / 2
+    table = world.table(model)
+    with Renderer(cols * tile, rows * tile, ground=False, shadows="none", background=(0.0, 0.0, 0.0)) as r:
+        for e, elev in enumerate(ELEVATIONS):
+            el = math.radians(elev)
+            d = np.array([0.0, math.sin(el), math.cos(el)])  # toward the camera
+            right = np.array([1.0, 0.0, 0.0])
+            up = np.cross(d, right)
+            grid = col[:, None] * side * right + (-row)[:, None] * side * up  # row 0 at the top
+            place = turn.copy()
+            place[:, :3, 3] = grid - np.einsum("nij,j->ni", turn[:, :3, :3], c0)
+            table.columns["placement"][:n] = place
+            world.step(0.0)
+            cam = Camera(position=tuple(distance * d), target=(0.0, 0.0, 0.0), yfov_deg=fov,
+                         znear=distance - reach, zfar=distance + reach)
+            r.clear_tint()
+            r._scene.bg_color = np.array([0.0, 0.0, 0.0, 1.0])
+            black = r.render(world, cam, lights).astype(np.int16)
+            r._scene.bg_color = np.array([1.0, 1.0, 1.0, 1.0])
+            white = r.render(world, cam, lights).astype(np.int16)
+            r.set_tint(model, ids, (0.0, 0.0, 0.0))
+            r._scene.bg_color = np.array([0.0, 0.0, 0.0, 1.0])
+            untinted = r.render(world, cam, lights)
+            alpha = np.clip(255 - (white - black).max(axis=2), 0, 255).astype(np.uint8)
+            block = slice(e * rows * tile, (e + 1) * rows * tile)
+            base[block, :, :3] = np.minimum(black, alpha[..., None])
+            base[block, :, 3] = alpha
+            fixed[block, :, :3] = np.minimum(untinted, alpha[..., None])
+            fixed[block, :, 3] = alpha
+    return Atlas(base, fixed, c0, half, cols, tile, crops(base[..., 3], tile))

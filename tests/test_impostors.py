@@ -11,7 +11,7 @@ from oslecs import World
 from oslecs.camera import Camera
 from oslecs.culling import ViewDetail
 from oslecs.humanoid import humanoid
-from oslecs.impostors import AZIMUTHS, ELEVATIONS, IMPOSTOR, PHASES, _frame_bounds, build_atlas
+from oslecs.impostors import AZIMUTHS, ELEVATIONS, IMPOSTOR, PHASES, frame_bounds
 
 pytestmark = pytest.mark.filterwarnings("ignore:.*TBB.*")
 
@@ -22,6 +22,8 @@ def model():
 
 
 def test_the_atlas_holds_the_character_in_every_sprite(model):
+    from oslecs.render import build_atlas
+
     atlas = build_atlas(model, "walk")
     tile = atlas.tile
     assert atlas.base.shape == (len(ELEVATIONS) * PHASES * tile, AZIMUTHS * tile, 4)
@@ -44,7 +46,7 @@ def _pair(model, tint=None, size=96):
     world = World()
     ids = world.spawn(model, 1, clip="walk", time=(3 + 0.5) / PHASES * dur, speed=0.0)
     world.step(0.0)
-    c0, half = _frame_bounds(model, "walk")
+    c0, half = frame_bounds(model, "walk")
     el = math.radians(ELEVATIONS[1])
     distance = 60.0
     eye = c0 + distance * np.array([0.0, math.sin(el), math.cos(el)])
