@@ -182,7 +182,6 @@ class ViewDetail:
             if not n or model.mesh is None:
                 continue
             centre, radius, scale = spheres(world, model, scales=True)
-            seen = None
             if self.culling:
                 last = self._centres.get(id(model))
                 # twice each one's last move (or its radius, not knowing it): it moves about as much again
@@ -208,8 +207,8 @@ class ViewDetail:
                 limit = np.where(current == IMPOSTOR, self.impostor_below_px,
                                  self.impostor_below_px / HYSTERESIS)
                 far = pixels < limit
-                if self.impostor_share < 1.0:  # the smallest first, up to a share of the drawn area
-                    drawn = seen if self.culling else np.ones(n, bool)
+                if self.impostor_share < 1.0:  # the smallest first, up to a share of the area in view
+                    drawn = in_view(world, model, camera, aspect, planes=planes, bounds=(centre, radius))
                     area = np.where(drawn, pixels * pixels, 0.0)
                     pick = np.flatnonzero(far & drawn)
                     pick = pick[np.argsort(pixels[pick], kind="stable")]
