@@ -15,7 +15,7 @@ from .errors import OslecsError
 
 EXAMPLES = {
     "run": "examples:\n  oslecs run scenes/demo.toml\n  oslecs run scenes/fox_blend.toml --out fox.mp4 --frames 0:90 "
-           "--resolution 640x360",
+           "--resolution 640x360\n  oslecs run scenes/random_crowd.toml --workers 2 --out crowd.mp4",
     "validate": "example:\n  oslecs validate scenes/demo.toml",
     "trajectories": "example:\n  oslecs trajectories scenes/evacuation.toml --out evacuation_paths.png",
     "info": "example:\n  oslecs info ../shared/assets/gltf/khronos/Fox.glb",
@@ -91,6 +91,19 @@ def _run(args) -> int:
     resolution = parse_resolution(args.resolution) if args.resolution else None
     scene = read_scene(args.scene, assets=args.assets)
     _print_warnings(scene)
+    if args.workers is not None or args.scheduler is not None:
+        from .distributed import format_report, run_distributed
+
+        report = run_distributed(scene, out=args.out, frames=frames, resolution=resolution, workers=args.workers,
+                                 scheduler=args.scheduler, chunk_frames=args.chunk_frames, assets=args.assets,
+                                 quiet=args.quiet)
+        if not args.quiet:
+            print(format_report(report))
+        return 0
+    if args.chunk_frames is not None:
+        from .errors import ApiError
+
+        raise ApiError("--chunk-frames: only with --workers N or --scheduler ADDRESS")
     summary = run_scene(scene, out=args.out, frames=frames, resolution=resolution, quiet=args.quiet,
                         max_memory=args.max_memory)
     if not args.quiet:
@@ -256,6 +269,12 @@ def build_parser(bench_options: bool = True) -> argparse.ArgumentParser:
     p.add_argument("--assets", metavar="DIR", help="asset root for model paths (default: $OSLECS_ASSETS or "
                                                    "../shared/assets)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.add_argument("--workers", type=int, metavar="N", help="render on a local Dask cluster of N single-threaded "
+                                                           "worker processes (frames identical to one process)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="render on the Dask cluster at ADDRESS, e.g. "
+                                                          "tcp://10.0.0.5:8786 (workers need the model files)")
+    p.add_argument("--chunk-frames", type=int, metavar="K", help="frames a worker renders at a time (default: "
+                                                                 "about four chunks a worker, at most 60)")
     _memory_option(p)
     p.set_defaults(func=_run)
     p = sub.add_parser("validate", help="check a scene file without rendering",

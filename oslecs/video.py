@@ -189,13 +189,18 @@ class FrameWriter:
         self._finish()
 
     def _move_into_place(self) -> None:
-        if self.is_folder and self.path.is_dir():
-            old = self.path.parent / f".{self.path.name}.old-{_tag()}"
-            os.replace(self.path, old)
-            os.replace(self._temp, self.path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(self._temp, self.path)
+        move_into_place(self._temp, self.path)
+
+
+def move_into_place(temp: Path, path: Path) -> None:
+    """Replace ``path`` by the finished temporary ``temp`` (a file, or a folder replacing a folder)."""
+    if Path(temp).is_dir() and Path(path).is_dir():
+        old = Path(path).parent / f".{Path(path).name}.old-{_tag()}"
+        os.replace(path, old)
+        os.replace(temp, path)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(temp, path)
 
 
 def _tag() -> str:
