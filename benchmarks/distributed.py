@@ -42,11 +42,19 @@ def bench_distributed(scene_path=SCENE, frames: int = 60, resolution=(640, 360),
                          "resimulation_s": sum(c["resimulation_s"] for c in chunks) / len(chunks),
                          "build_s": sum(c["build_s"] for c in chunks) / len(chunks),
                          "per_worker": report["workers"]})
+    # the alternative to re-simulating: shipping each chunk the world's state (every table's and the
+    # agents' columns), as large as this at the scene's size
+    from oslecs.runner import build
+
+    run = build(read_scene(scene_path))
+    run.world.step(1 / 30)
+    state = sum(run.world.table(m).nbytes for m in run.world.models)
+    state += run.world._agents.nbytes if getattr(run.world, "_agents", None) is not None else 0
     base = rows[0]["frames_per_second"]
     for r in rows:
         r["speed_up"] = r["frames_per_second"] / base
     return {"benchmark": "distributed", "machine": machine(), "scene": str(scene_path), "frames": frames,
-            "resolution": list(resolution), "chunk_frames": chunk_frames, "rows": rows}
+            "resolution": list(resolution), "chunk_frames": chunk_frames, "state_bytes": state, "rows": rows}
 
 
 def format_distributed(report: dict) -> str:
@@ -54,6 +62,8 @@ def format_distributed(report: dict) -> str:
              f"{report['resolution'][1]}, chunks of {report['chunk_frames']}", "",
              "| run | wall s | frames/s | vs 1 process | worker start s | chunks | s a chunk | build s a chunk "
              "| re-simulation s a chunk |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    if "state_bytes" in report:
+        lines[0] += f"; the world's state (what a chunk would be shipped instead): {report['state_bytes'] / 2**20:.1f} MiB"
     for r in report["rows"]:
         extra = (f"{r['worker_start_s']:.1f} | {r['chunks']} | {r['chunk_s']:.2f} | {r['build_s']:.2f} | "
                  f"{r['resimulation_s']:.2f}" if "chunks" in r else " | | | | ")
