@@ -96,14 +96,15 @@ def _run(args) -> int:
 
         report = run_distributed(scene, out=args.out, frames=frames, resolution=resolution, workers=args.workers,
                                  scheduler=args.scheduler, chunk_frames=args.chunk_frames, assets=args.assets,
-                                 quiet=args.quiet)
+                                 ship_assets=args.ship_assets, quiet=args.quiet)
         if not args.quiet:
             print(format_report(report))
         return 0
-    if args.chunk_frames is not None:
+    if args.chunk_frames is not None or args.ship_assets:
         from .errors import ApiError
 
-        raise ApiError("--chunk-frames: only with --workers N or --scheduler ADDRESS")
+        raise ApiError(f"{'--chunk-frames' if args.chunk_frames is not None else '--ship-assets'}: only with "
+                       "--workers N or --scheduler ADDRESS")
     summary = run_scene(scene, out=args.out, frames=frames, resolution=resolution, quiet=args.quiet,
                         max_memory=args.max_memory)
     if not args.quiet:
@@ -275,6 +276,8 @@ def build_parser(bench_options: bool = True) -> argparse.ArgumentParser:
                                                           "tcp://10.0.0.5:8786 (workers need the model files)")
     p.add_argument("--chunk-frames", type=int, metavar="K", help="frames a worker renders at a time (default: "
                                                                  "about four chunks a worker, at most 60)")
+    p.add_argument("--ship-assets", action="store_true", help="send the workers the files the scene reads "
+                                                              "(no shared file system needed)")
     _memory_option(p)
     p.set_defaults(func=_run)
     p = sub.add_parser("validate", help="check a scene file without rendering",

@@ -11,7 +11,11 @@ measurements in benchmarks/RESULTS.md, "Distributed rendering").
 
 Each worker reads the scene and loads its models once (cached per worker process, keyed by the
 scene text); the client ships the scene file's text, so a worker needs only the model files: at the
-same paths (a shared file system, or the same checkout), or under its ``--assets`` root.
+same paths (a shared file system, or the same checkout), or under its ``--assets`` root. With
+``ship_assets`` (``--ship-assets``) the client sends instead the bytes of every file reading the
+scene opened (recorded through Python's ``open`` audit event: model files, glTF buffers and
+textures, MD5 animations, plugins, height maps), once to each worker, which writes them under a
+folder of its own at the same absolute paths.
 
 Output: a PNG folder gets each chunk's frames, renamed to their place in the run; an MP4 is
 written as one file per chunk (each starting on a key frame: its own encoder) joined by ffmpeg's
@@ -36,7 +40,7 @@ from pathlib import Path
 
 from .errors import ApiError
 
-__all__ = ["run_distributed", "render_chunk", "format_report"]
+__all__ = ["run_distributed", "render_chunk", "format_report", "ship", "files_read"]
 
 #: A chunk is at most this many frames (re-simulation grows with a chunk's first frame; small
 #: chunks balance the workers).
@@ -44,32 +48,114 @@ MAX_CHUNK = 60
 _SCENES = {}  # per worker process: key -> (scene, seconds to read it)
 
 
-def _scene_on_worker(text: str, path: str, assets):
+def _scene_on_worker(text: str, path: str, assets, shipped=None):
+    """The scene (read once per worker process) and the seconds reading it took now (0 when cached).
+    With ``shipped`` (:func:`ship`), the files are the shipped copies, under a folder of this worker."""
     from .scene import read_scene
 
-    key = (hashlib.sha256(text.encode()).hexdigest(), path, assets)
+    key = (hashlib.sha256(text.encode()).hexdigest(), path, assets, shipped["key"] if shipped else None)
     hit = _SCENES.get(key)
     if hit is not None:
         return hit[0], 0.0
     t0 = time.perf_counter()
     p = Path(path)
-    try:
-        same = p.is_file() and p.read_text(encoding="utf-8", errors="replace") == text
-    except OSError:
-        same = False
-    if same:
-        scene = read_scene(p, assets=assets)
-    else:  # not on a shared file system: the shipped text, its relative model paths under the assets root
-        folder = Path(tempfile.mkdtemp(prefix="oslecs-scene-"))
-        copy = folder / p.name
-        copy.write_text(text, encoding="utf-8")
-        scene = read_scene(copy, assets=assets or str(p.parent))
+    if shipped is not None:
+        root = _unpack(shipped)
+        scene = read_scene(_mirrored(root, p), assets=_mirrored(root, shipped["root"]) if shipped["root"] else None)
+    else:
+        try:
+            same = p.is_file() and p.read_text(encoding="utf-8", errors="replace") == text
+        except OSError:
+            same = False
+        if same:
+            scene = read_scene(p, assets=assets)
+        else:  # the shipped text, its relative model paths under the assets root or the scene's own folder
+            folder = Path(tempfile.mkdtemp(prefix="oslecs-scene-"))
+            copy = folder / p.name
+            copy.write_text(text, encoding="utf-8")
+            scene = read_scene(copy, assets=assets or str(p.parent))
     seconds = time.perf_counter() - t0
     _SCENES[key] = (scene, seconds)
     return scene, seconds
 
 
-def _warm(text: str, path: str, assets, resolution) -> float:
+# -- shipping the files a scene reads (workers without a shared file system) --------------------
+_RECORDING = []  # a stack of lists the audit hook appends opened paths to
+_HOOKED = False
+_MIRRORS = {}  # per worker process: payload key -> the folder its files were written under
+
+
+def _audit(event, args):
+    if event == "open" and _RECORDING and isinstance(args[0], (str, bytes, os.PathLike)):
+        mode = args[1]
+        if mode is None or "r" in str(mode):
+            _RECORDING[-1].append(os.fsdecode(args[0]))
+
+
+def files_read(fn, *args, **kwargs) -> tuple:
+    """``(fn(*args, **kwargs), files)``: the result and the data files it opened for reading
+    (Python's ``open`` audit event), less Python's own (the interpreter, packages, oslecs, caches)."""
+    global _HOOKED
+    from . import lod
+
+    if not _HOOKED:
+        sys.addaudithook(_audit)
+        _HOOKED = True
+    _RECORDING.append([])
+    try:
+        result = fn(*args, **kwargs)
+    finally:
+        opened = _RECORDING.pop()
+    skip = [Path(sys.prefix).resolve(), Path(sys.base_prefix).resolve(), Path(__file__).resolve().parent,
+            Path(__file__).resolve().parents[1] / "systems", lod.cache_dir().resolve()]
+    files = []
+    for name in dict.fromkeys(opened):
+        f = Path(name).resolve()
+        if not f.is_file() or f.suffix in (".py", ".pyc") and "site-packages" in f.parts:
+            continue
+        if any(f == s or s in f.parents for s in skip):
+            continue
+        files.append(f)
+    return result, files
+
+
+def ship(scene, assets=None) -> dict:
+    """The bytes of every file reading ``scene`` opens (the scene file, models, their buffers and
+    textures, effect plugins, height maps), for workers that cannot see them: read again, recorded."""
+    from .scene import default_asset_roots, read_scene
+
+    _, files = files_read(read_scene, scene.path, assets=assets)
+    scene_path = Path(scene.path).resolve()
+    if scene_path not in files:
+        files.append(scene_path)
+    payload = {str(f): f.read_bytes() for f in files}
+    digest = hashlib.sha256()
+    for name in sorted(payload):
+        digest.update(name.encode() + b"\0" + payload[name])
+    roots = [r.resolve() for r in default_asset_roots(assets) if r.is_dir()]
+    used = next((r for r in roots if any(r in Path(f).parents for f in payload)), None)
+    return {"key": digest.hexdigest(), "files": payload, "root": str(used) if used else None,
+            "bytes": sum(len(b) for b in payload.values())}
+
+
+def _mirrored(root: Path, path) -> Path:
+    return root / Path(path).resolve().relative_to(Path(path).resolve().anchor)
+
+
+def _unpack(shipped) -> Path:
+    """Write the shipped files under a folder of this worker process (once per payload)."""
+    root = _MIRRORS.get(shipped["key"])
+    if root is None:
+        root = Path(tempfile.mkdtemp(prefix="oslecs-shipped-"))
+        for name, data in shipped["files"].items():
+            target = _mirrored(root, name)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(data)
+        _MIRRORS[shipped["key"]] = root
+    return root
+
+
+def _warm(text: str, path: str, assets, resolution, shipped=None) -> float:
     """On a worker: read the scene, load its models and the kernels and renderer it uses, by
     rendering its first frame (to a temporary); returns the seconds it took."""
     import numba
@@ -79,19 +165,20 @@ def _warm(text: str, path: str, assets, resolution) -> float:
     if os.environ.get("LP_NUM_THREADS") == "1":  # a LocalCluster's worker: one thread of kernels too
         numba.set_num_threads(1)
     t0 = time.perf_counter()
-    scene, _ = _scene_on_worker(text, path, assets)
+    scene, _ = _scene_on_worker(text, path, assets, shipped)
     with tempfile.TemporaryDirectory(prefix="oslecs-warm-") as tmp:
         run_scene(scene, out=Path(tmp) / "frame", frames=(0, 1), resolution=resolution, quiet=True)
     return time.perf_counter() - t0
 
 
-def render_chunk(text: str, path: str, assets, start: int, stop: int, resolution, kind: str, folder: str) -> dict:
+def render_chunk(text: str, path: str, assets, start: int, stop: int, resolution, kind: str, folder: str,
+                 shipped=None) -> dict:
     """On a worker: frames ``start:stop`` of the scene (``text`` of the file at ``path``) into
     ``folder`` (``chunk_START`` PNG folder or ``chunk_START.mp4``); returns its timings."""
     from .runner import run_scene
 
     t0 = time.perf_counter()
-    scene, load_s = _scene_on_worker(text, path, assets)
+    scene, load_s = _scene_on_worker(text, path, assets, shipped)
     out = Path(folder) / (f"chunk_{start:06d}" + (".mp4" if kind == "mp4" else ""))
     summary = run_scene(scene, out=out, frames=(start, stop), resolution=resolution, quiet=True)
     wall = time.perf_counter() - t0
@@ -104,6 +191,7 @@ def render_chunk(text: str, path: str, assets, start: int, stop: int, resolution
     except (ImportError, ValueError):
         worker = os.getpid()
     return {"start": start, "stop": stop, "worker": str(worker), "pid": os.getpid(), "seconds": wall,
+            "models": {name: str(p) for name, p in scene.model_paths.items()},
             "load_s": load_s, "build_s": summary["build_ms"] / 1e3,
             "resimulation_s": max(wall - load_s - summary["build_ms"] / 1e3 - rendered, 0.0),
             "frame_ms": {k: summary[k] for k in ("animation", "rendering", "encoding")}}
@@ -141,10 +229,11 @@ def _client(workers, scheduler):
 
 def run_distributed(scene, *, out=None, frames=None, resolution=None, workers: int | None = None,
                     scheduler: str | None = None, chunk_frames: int | None = None, assets=None, retries: int = 2,
-                    quiet: bool = False) -> dict:
+                    ship_assets: bool = False, quiet: bool = False) -> dict:
     """Render ``scene`` (a read :class:`oslecs.scene.Scene`) on a LocalCluster of ``workers``
     single-threaded processes, or on the Dask cluster at ``scheduler``; the same output as
-    :func:`oslecs.runner.run_scene`. Returns a report: frames, chunks, seconds, frames per second,
+    :func:`oslecs.runner.run_scene`. ``ship_assets``: send the workers the bytes of every file the
+    scene reads (:func:`ship`) instead of their paths, for workers without a shared file system. Returns a report: frames, chunks, seconds, frames per second,
     and per worker and per chunk the time, asset loading, build and re-simulation."""
     from .runner import check_output, frame_range, output_size_estimate
     from .scene_schema import output_problems
@@ -177,11 +266,21 @@ def run_distributed(scene, *, out=None, frames=None, resolution=None, workers: i
         client, cluster = _client(workers, scheduler)
         n_workers = len(client.scheduler_info()["workers"]) or 1
         t_start = time.perf_counter()
+        shipped = None
+        if ship_assets:
+            payload = ship(scene, assets)
+            shipped = client.scatter(payload, broadcast=True)  # once per worker; a restarted one fetches it
+            shipped_bytes = payload["bytes"]
         # every worker loads the models and the compiled kernels once, before any chunk
-        started = client.run(_warm, text, str(scene.path), assets, (width, height))
+        warm = [client.submit(_warm, text, str(scene.path), assets, (width, height), shipped, workers=[address],
+                              allow_other_workers=False, pure=False, key=f"oslecs-warm-{address}-{os.getpid()}")
+                for address in client.scheduler_info()["workers"]]
+        started = dict(zip(client.scheduler_info()["workers"], client.gather(warm)))
         start_s = time.perf_counter() - t_start
         parts = chunks(rng.start, rng.stop, n_workers, chunk_frames)
-        report = _render(client, parts, text, scene, assets, (width, height), kind, temp, retries, quiet, len(rng))
+        report = _render(client, parts, text, scene, assets, (width, height), kind, temp, retries, quiet, len(rng),
+                         shipped)
+        report["shipped_bytes"] = shipped_bytes if ship_assets else 0
         final = partial_path(path, suffix)
         if kind == "png":
             final.mkdir()
@@ -208,10 +307,10 @@ def run_distributed(scene, *, out=None, frames=None, resolution=None, workers: i
     return report
 
 
-def _render(client, parts, text, scene, assets, size, kind, temp, retries, quiet, total) -> dict:
+def _render(client, parts, text, scene, assets, size, kind, temp, retries, quiet, total, shipped=None) -> dict:
     from dask.distributed import as_completed
 
-    futures = {client.submit(render_chunk, text, str(scene.path), assets, a, b, size, kind, str(temp),
+    futures = {client.submit(render_chunk, text, str(scene.path), assets, a, b, size, kind, str(temp), shipped,
                              key=f"oslecs-chunk-{a}-{b}-{os.getpid()}-{id(parts)}", retries=retries, pure=False): (a, b)
                for a, b in parts}
     bar = None

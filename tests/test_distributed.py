@@ -168,7 +168,34 @@ def test_the_command_line_runs_on_workers_and_refuses_what_it_cannot_do(tmp_path
     assert len(list((tmp_path / "frames").glob("*.png"))) == 6
     assert main(["run", str(path), "--chunk-frames", "3", "--out", str(tmp_path / "x")]) == 2
     assert "only with --workers" in capsys.readouterr().err
+    assert main(["run", str(path), "--ship-assets", "--out", str(tmp_path / "x")]) == 2
+    assert "--ship-assets: only with --workers" in capsys.readouterr().err
     assert main(["run", str(path), "--workers", "2", "--out", str(tmp_path / "x.gif")]) == 2
     assert "writes MP4 or a folder of PNG frames" in capsys.readouterr().err
     assert main(["run", str(path), "--workers", "0", "--out", str(tmp_path / "y")]) == 2
     assert not (tmp_path / "x.gif").exists() and not (tmp_path / "y").exists()
+
+
+def test_shipped_assets_are_read_from_the_workers_own_copies(tmp_path):
+    """--ship-assets: the workers read the model (and the scene) from the bytes the client sent."""
+    import shutil
+
+    from oslecs.distributed import files_read, run_distributed
+    from oslecs.scene import read_scene
+    from tests.shared import asset
+
+    shutil.copy(asset("gltf/khronos/CesiumMan.glb"), tmp_path / "man.glb")
+    path = tmp_path / "man.toml"
+    path.write_text(SCENE.replace('path = "procedural:humanoid"', 'path = "man.glb"').replace('clip = "walk"\n', "")
+                    .replace("FRAMES_S", repr(8 / 30)))
+    _, files = files_read(read_scene, path)
+    assert (tmp_path / "man.glb").resolve() in files and path.resolve() in files
+    assert not [f for f in files if f.suffix == ".py"]
+    want = _single(path, tmp_path / "single")
+    report = run_distributed(read_scene(path), out=tmp_path / "dist", workers=2, chunk_frames=3, ship_assets=True,
+                             quiet=True)
+    got = sorted((tmp_path / "dist").glob("*.png"))
+    assert len(got) == 8 and all(a.read_bytes() == b.read_bytes() for a, b in zip(want, got))
+    assert report["shipped_bytes"] >= (tmp_path / "man.glb").stat().st_size
+    for chunk in report["chunks"]:
+        assert "oslecs-shipped-" in chunk["models"]["p"], chunk["models"]
