@@ -63,7 +63,8 @@ def format_distributed(report: dict) -> str:
              "| run | wall s | frames/s | vs 1 process | worker start s | chunks | s a chunk | build s a chunk "
              "| re-simulation s a chunk |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     if "state_bytes" in report:
-        lines[0] += f"; the world's state (what a chunk would be shipped instead): {report['state_bytes'] / 2**20:.1f} MiB"
+        mib = report["state_bytes"] / 2**20
+        lines[0] += f"; the world's state (what a chunk would be shipped instead): {mib:.1f} MiB"
     for r in report["rows"]:
         extra = (f"{r['worker_start_s']:.1f} | {r['chunks']} | {r['chunk_s']:.2f} | {r['build_s']:.2f} | "
                  f"{r['resimulation_s']:.2f}" if "chunks" in r else " | | | | ")

@@ -233,8 +233,9 @@ def run_distributed(scene, *, out=None, frames=None, resolution=None, workers: i
     """Render ``scene`` (a read :class:`oslecs.scene.Scene`) on a LocalCluster of ``workers``
     single-threaded processes, or on the Dask cluster at ``scheduler``; the same output as
     :func:`oslecs.runner.run_scene`. ``ship_assets``: send the workers the bytes of every file the
-    scene reads (:func:`ship`) instead of their paths, for workers without a shared file system. Returns a report: frames, chunks, seconds, frames per second,
-    and per worker and per chunk the time, asset loading, build and re-simulation."""
+    scene reads (:func:`ship`) instead of their paths, for workers without a shared file system.
+    Returns a report: frames, chunks, seconds, frames per second, and per worker and per chunk the
+    time, asset loading, build and re-simulation."""
     from .runner import check_output, frame_range, output_size_estimate
     from .scene_schema import output_problems
     from .video import _remove, move_into_place, partial_path, remove_stale_partials
