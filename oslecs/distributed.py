@@ -171,8 +171,32 @@ def _warm(text: str, path: str, assets, resolution, shipped=None) -> float:
     return time.perf_counter() - t0
 
 
+class _Progress:
+    """Frames of a chunk written so far, sent to the client as worker events (at most 10 a second)."""
+
+    def __init__(self, topic, start):
+        self.topic, self.start, self.done, self.sent = topic, start, 0, 0.0
+
+    def _send(self):
+        try:
+            from dask.distributed import get_worker
+
+            get_worker().log_event(self.topic, (self.start, self.done))
+        except (ImportError, ValueError):  # not on a worker
+            pass
+
+    def update(self, n=1):
+        self.done += n
+        if time.perf_counter() - self.sent > 0.1:
+            self.sent = time.perf_counter()
+            self._send()
+
+    def close(self):
+        self._send()
+
+
 def render_chunk(text: str, path: str, assets, start: int, stop: int, resolution, kind: str, folder: str,
-                 shipped=None) -> dict:
+                 shipped=None, topic=None) -> dict:
     """On a worker: frames ``start:stop`` of the scene (``text`` of the file at ``path``) into
     ``folder`` (``chunk_START`` PNG folder or ``chunk_START.mp4``); returns its timings."""
     from .runner import run_scene
@@ -180,7 +204,8 @@ def render_chunk(text: str, path: str, assets, start: int, stop: int, resolution
     t0 = time.perf_counter()
     scene, load_s = _scene_on_worker(text, path, assets, shipped)
     out = Path(folder) / (f"chunk_{start:06d}" + (".mp4" if kind == "mp4" else ""))
-    summary = run_scene(scene, out=out, frames=(start, stop), resolution=resolution, quiet=True)
+    summary = run_scene(scene, out=out, frames=(start, stop), resolution=resolution, quiet=True,
+                        progress=_Progress(topic, start) if topic else None)
     wall = time.perf_counter() - t0
     n = stop - start
     rendered = n * (summary["animation"] + summary["rendering"] + summary["encoding"]) / 1e3
@@ -273,6 +298,9 @@ def run_distributed(scene, *, out=None, frames=None, resolution=None, workers: i
             shipped = client.scatter(payload, broadcast=True)  # once per worker; a restarted one fetches it
             shipped_bytes = payload["bytes"]
         # every worker loads the models and the compiled kernels once, before any chunk
+        if not quiet:
+            print(f"oslecs: {n_workers} worker(s) loading the scene's models and kernels (once each)...",
+                  file=sys.stderr, flush=True)
         warm = [client.submit(_warm, text, str(scene.path), assets, (width, height), shipped, workers=[address],
                               allow_other_workers=False, pure=False, key=f"oslecs-warm-{address}-{os.getpid()}")
                 for address in client.scheduler_info()["workers"]]
@@ -311,14 +339,27 @@ def run_distributed(scene, *, out=None, frames=None, resolution=None, workers: i
 def _render(client, parts, text, scene, assets, size, kind, temp, retries, quiet, total, shipped=None) -> dict:
     from dask.distributed import as_completed
 
-    futures = {client.submit(render_chunk, text, str(scene.path), assets, a, b, size, kind, str(temp), shipped,
-                             key=f"oslecs-chunk-{a}-{b}-{os.getpid()}-{id(parts)}", retries=retries, pure=False): (a, b)
-               for a, b in parts}
+    import uuid
+
+    topic = f"oslecs-progress-{uuid.uuid4().hex}"
     bar = None
     if not quiet:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=total, unit="frame", file=sys.stderr, dynamic_ncols=True, leave=True)
+        written = {}  # chunk -> frames written (the most any try reported: a retried chunk counts once)
+
+        def on_progress(event):
+            start, n = event[1]
+            written[start] = max(written.get(start, 0), n)
+            bar.n = min(sum(written.values()), total)
+            bar.refresh()
+
+        client.subscribe_topic(topic, on_progress)
+    futures = {client.submit(render_chunk, text, str(scene.path), assets, a, b, size, kind, str(temp), shipped,
+                             None if quiet else topic, key=f"oslecs-chunk-{a}-{b}-{os.getpid()}-{id(parts)}",
+                             retries=retries, pure=False): (a, b)
+               for a, b in parts}
     done = []
     try:
         for future in as_completed(futures):
@@ -330,9 +371,12 @@ def _render(client, parts, text, scene, assets, size, kind, temp, retries, quiet
                     other.cancel()
                 raise ApiError(f"frames {a}:{b} failed on every try ({retries + 1}): {type(e).__name__}: {e}") from e
             if bar is not None:
-                bar.update(b - a)
+                written[a] = b - a
+                bar.n = min(sum(written.values()), total)
+                bar.refresh()
     finally:
         if bar is not None:
+            client.unsubscribe_topic(topic)
             bar.close()
     done.sort(key=lambda r: r["start"])
     per_worker = {}

@@ -453,9 +453,10 @@ def output_size_estimate(path: str | os.PathLike, width: int, height: int, frame
 
 def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tuple[int, int] | None = None,
               resolution: tuple[int, int] | None = None, quiet: bool = False, effect_kinds: dict | None = None,
-              max_memory: int | None = None, characters: bool = True) -> dict:
+              max_memory: int | None = None, characters: bool = True, progress=None) -> dict:
     """Render ``scene`` to its output (or ``out``); returns the timing summary (ms per frame).
     ``characters=False`` renders the scene without its characters (the same ground and camera).
+    ``progress``: an object with ``update(n)``, told of each frame written (instead of the bar).
 
     Everything that can be known before the first frame is checked first (the output's type,
     size and frame range, that its folder takes a file and has room, that the run fits in
@@ -496,7 +497,9 @@ def run_scene(scene: Scene, *, out: str | os.PathLike | None = None, frames: tup
             for model, (ids, rgb) in run.tints.items():
                 renderer.set_tint(model, ids, rgb)
             with open_writer(path, fps=fps, size=(width, height)) as writer:
-                if not quiet:
+                if progress is not None:
+                    bar = progress
+                elif not quiet:
                     from tqdm.auto import tqdm  # a widget in notebooks, a text bar in a terminal
 
                     bar = tqdm(total=len(rng), unit="frame", file=sys.stderr, dynamic_ncols=True, leave=True)
