@@ -125,9 +125,13 @@ def ship(scene, assets=None) -> dict:
     from .scene import default_asset_roots, read_scene
 
     _, files = files_read(read_scene, scene.path, assets=assets)
-    scene_path = Path(scene.path).resolve()
-    if scene_path not in files:
-        files.append(scene_path)
+    # and whatever the scene resolved, recorded or not (a file opened outside Python's open is not)
+    named = [Path(scene.path)] + [Path(p) for p in scene.model_paths.values() if not str(p).startswith("procedural:")]
+    named += [Path(m["texture"]) for m in scene.data["models"].values() if m.get("texture")]
+    for f in named:
+        f = f.resolve()
+        if f.is_file() and f not in files:
+            files.append(f)
     payload = {str(f): f.read_bytes() for f in files}
     digest = hashlib.sha256()
     for name in sorted(payload):
