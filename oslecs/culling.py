@@ -25,7 +25,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit, prange
 
-from .impostors import IMPOSTOR, IMPOSTOR_SHARE
+from .impostors import IMPOSTOR, IMPOSTOR_SHARE, dominant_layers
 from .lod import HYSTERESIS, choose_levels
 
 __all__ = ["frustum_planes", "in_view", "skin_reach", "spheres", "ViewDetail"]
@@ -207,6 +207,7 @@ class ViewDetail:
                 limit = np.where(current == IMPOSTOR, self.impostor_below_px,
                                  self.impostor_below_px / HYSTERESIS)
                 far = pixels < limit
+                far &= dominant_layers(world.table(model), n)[0] >= 0  # a sprite shows a clip: not the rest pose
                 if self.impostor_share < 1.0:  # the smallest first, up to a share of the area in view
                     drawn = in_view(world, model, camera, aspect, planes=planes, bounds=(centre, radius))
                     area = np.where(drawn, pixels * pixels, 0.0)

@@ -95,6 +95,12 @@ def test_far_characters_become_impostors_are_not_skinned_and_come_back_current(m
     detail.before(world, cam, 16 / 9)
     levels = world.mesh_levels(model).copy()
     assert levels[0] == 0 and levels[-1] == IMPOSTOR, levels
+    lone = World()  # a character playing no clip (its rest pose) has no sprites: it stays a mesh
+    lone.spawn(model, 1, placement=place[-1:])
+    lone.step(0.0)
+    detail_lone = ViewDetail(culling=False, height=180, impostor_below_px=20.0, impostor_share=1.0)
+    detail_lone.before(lone, cam, 16 / 9)
+    assert lone.mesh_levels(model)[0] != IMPOSTOR
     far = levels == IMPOSTOR
     before = world.vertices(model).copy()
     world.step(1 / 30)
