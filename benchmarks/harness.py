@@ -38,6 +38,7 @@ from systems.schedule import FRAME
 from .machine import _cpu_times, _fill, _fill_streaming, _load, machine, steal_fraction, stream
 from .agents import AGENT_SIZES, bench_agents, format_agents
 from .feet import FEET_SIZES, bench_feet, format_feet
+from .skinning import SKINNING_SIZES, bench_skinning, format_skinning
 from .render import RENDER_SIZES, bench_render, format_render
 from .propagation import PROPAGATION_JOINTS, bench_propagation, format_propagation
 from .reference import NaivePipeline, skin_before
@@ -91,6 +92,9 @@ def add_arguments(p) -> None:
                    help="instead: planted feet: foot sliding over whole walks (straight, turning, over hills) "
                         "with and without World.plant_feet, and the plant_feet stage's cost; --sizes are character "
                         f"counts (default: {' '.join(map(str, FEET_SIZES))})")
+    p.add_argument("--skinning", action="store_true",
+                   help="instead: the skin stage's methods (linear blend, dual quaternions) on the same crowds; "
+                        f"--sizes are character counts (default: {' '.join(map(str, SKINNING_SIZES))})")
     p.add_argument("--characters", type=int, default=1000,
                    help="characters, each with one post-effect, for --propagation (default: %(default)s)")
     p.add_argument("--joints", nargs="+", type=int, default=list(PROPAGATION_JOINTS), metavar="J",
@@ -526,6 +530,10 @@ def run_from_args(args) -> int:
         report = bench_feet(sizes, frames=frames, warmup=10 if args.warmup is None else args.warmup,
                             seconds=4.0 if args.quick else 12.0)
         return _report(report, format_feet(report), args.out or "benchmarks/results/feet.json")
+    if getattr(args, "skinning", False):
+        sizes, frames = _sizes_and_frames(args, (100,), SKINNING_SIZES, 3, 20)
+        report = bench_skinning(sizes, frames=frames, warmup=3 if args.warmup is None else args.warmup)
+        return _report(report, format_skinning(report), args.out or "benchmarks/results/skinning.json")
     if getattr(args, "propagation", False):
         frames = 60 if args.frames is None else args.frames
         _check_counts(characters=(args.characters, 1), frames=(frames, 1), warmup=(args.warmup or 0, 0))

@@ -478,6 +478,9 @@ class Model:
     levels : tuple of oslecs.lod.MeshLevel
         Simplified meshes, finest first, for distant characters (:func:`oslecs.lod.with_mesh_levels`);
         empty: the full mesh only.
+    skinning : str
+        ``"linear"`` (linear blend skinning) or ``"dual_quaternion"`` (:mod:`systems.dq_skinning`;
+        :func:`with_skinning`).
     """
 
     name: str
@@ -489,6 +492,7 @@ class Model:
     source: str = ""
     metadata: Mapping = field(default_factory=dict)
     levels: tuple = ()
+    skinning: str = "linear"
 
     def __post_init__(self):
         clips = dict(self.clips)
@@ -501,6 +505,9 @@ class Model:
         object.__setattr__(self, "clips", MappingProxyType(clips))
         object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
         object.__setattr__(self, "levels", tuple(self.levels))
+        if self.skinning not in SKINNING_METHODS:
+            raise ValueError(f"model {self.name!r}: skinning {self.skinning!r} is not one of "
+                             f"{', '.join(map(repr, SKINNING_METHODS))}")
         for level in self.levels:
             if level.mesh.palette_joints.shape != pj.shape or np.any(level.mesh.palette_joints != pj):
                 raise ValueError(f"model {self.name!r}: a mesh level's palette is not the mesh's")
@@ -516,6 +523,20 @@ class Model:
     def __repr__(self):
         return (f"Model({self.name!r}, joints={self.skeleton.num_joints}, vertices={self.mesh.num_vertices}, "
                 f"clips={list(self.clips)})")
+
+
+#: The skin stage's methods (Model.skinning).
+SKINNING_METHODS = ("linear", "dual_quaternion")
+
+
+def with_skinning(model: Model, method: str) -> Model:
+    """``model`` skinned by ``method``: ``"linear"`` or ``"dual_quaternion"`` (which keeps the volume
+    of twisted joints; :mod:`systems.dq_skinning`)."""
+    if not isinstance(model, Model):
+        raise ApiError(f"with_skinning: expected an oslecs Model, got {type(model).__name__}")
+    if method not in SKINNING_METHODS:
+        raise ApiError(f"skinning: expected one of {', '.join(map(repr, SKINNING_METHODS))}, got {method!r}")
+    return dataclasses.replace(model, skinning=method)
 
 
 def with_clip(model: Model, clip: Clip) -> Model:

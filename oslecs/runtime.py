@@ -85,6 +85,8 @@ class ModelRuntime:
         self.num_vertices = mesh.num_vertices
         self.num_palette = len(self.palette_joints)
         self.primitive_ranges = tuple((p.vertex_start, p.vertex_start + p.vertex_count) for p in mesh.primitives)
+        self.dual_quaternion = model.skinning == "dual_quaternion"  # systems.dq_skinning
+        self._dq_scratch = None
         self.levels = tuple(LevelSkin(level.mesh) for level in model.levels)
         counts = [level.num_vertices for level in self.levels]
         self.level_offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64) if counts else \
@@ -110,6 +112,16 @@ class ModelRuntime:
             shape = scratch_shape(self.num_palette, numba.config.NUMBA_NUM_THREADS)  # a chunk per thread
             self._skin_scratch = aligned_zeros(shape, np.float32)  # see systems.columns.ALIGN
         return self._skin_scratch
+
+    def dq_scratch(self) -> np.ndarray:
+        """Working memory of the dual-quaternion kernel (a palette per thread), allocated on first use."""
+        if self._dq_scratch is None:
+            import numba
+
+            from systems.dq_skinning import scratch_size
+
+            self._dq_scratch = np.zeros((numba.config.NUMBA_NUM_THREADS, scratch_size(self.num_palette)))
+        return self._dq_scratch
 
     def mask_id(self, mask: JointMask) -> int:
         """Row of ``mask`` (a :class:`oslecs.masks.JointMask`) in :attr:`masks`, added on first use."""

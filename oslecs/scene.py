@@ -269,6 +269,10 @@ def _resolve(scene: Scene, problems: list, assets, load_models: bool) -> None:
             model = _retextured(model, spec["texture"]) if spec.get("texture") else model
             for k, rt in enumerate(spec.get("retarget") or []):
                 model = _retargeted(model, rt, f"models.{name}.retarget[{k}]", scene, roots, problems)
+            if spec["skinning"] != "linear":
+                from .model import with_skinning
+
+                model = with_skinning(model, spec["skinning"])
             levels = data["level_of_detail"]["mesh_levels"]
             if levels:
                 from .lod import with_mesh_levels

@@ -543,6 +543,9 @@ MODEL = Table({
     "up": string("+Y", doc="the file's up axis (turned to +Y)", choices=UP_AXES),
     "tint": color(None, doc="colour multiplier for every character of the model"),
     "texture": string(None, doc="image file replacing the model's base-colour textures"),
+    "skinning": string("linear", doc="linear blend skinning, or dual quaternions: twisted joints keep their volume "
+                                     "(no candy wrapper), at a higher cost (`oslecs bench --skinning`)",
+                       choices=("linear", "dual_quaternion")),
     "retarget": RETARGET,
 }, doc="Models by name, used by crowd groups.")
 

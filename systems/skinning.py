@@ -77,6 +77,10 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     if count == 0:
         return
     stream = STREAM_ABOVE >= 0 and verts.nbytes + normals.nbytes > STREAM_ABOVE
+    if rt.dual_quaternion:
+        _skin_dq_levels(rt, model, np.arange(n, dtype=np.int64) if rows is ALL_ROWS else rows, level, verts,
+                        normals, level_verts, level_normals)
+        return
     if _all_zero(level):
         _skin(model, rows, single_count(count), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
               rt.bind_positions, rt.bind_normals, rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights,
@@ -95,6 +99,24 @@ def skin_meshes(table, dt: float = 0.0) -> None:
         _skin(model, at, single_count(len(at)), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
               data.bind_positions, data.bind_normals, data.skin_count, data.skin_visit, data.skin_joints,
               data.skin_weights, rt.skin_scratch(), out_v, out_n, stream, 3 * out_v.shape[1], offset)
+
+
+def _skin_dq_levels(rt, model, rows, level, verts, normals, level_verts, level_normals) -> None:
+    """Dual-quaternion skinning (:mod:`systems.dq_skinning`) of ``rows``, each at its mesh level."""
+    from .dq_skinning import skin_dq
+
+    chosen = level[rows]
+    for k in range(len(rt.levels) + 1):
+        at = rows[chosen == k]
+        if not len(at):
+            continue
+        if k == 0:
+            data, out_v, out_n, offset = rt, verts, normals, 0
+        else:
+            data, out_v, out_n, offset = rt.levels[k - 1], level_verts, level_normals, 3 * rt.level_offsets[k - 1]
+        skin_dq(model, at, rt.palette_joints, rt.palette_inverse_bind, data.bind_positions, data.bind_normals,
+                data.skin_count, data.skin_joints, data.skin_weights, rt.dq_scratch(), out_v, out_n,
+                3 * out_v.shape[1], offset)
 
 
 def instanced_followers(table, enabled, level):

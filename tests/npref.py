@@ -100,3 +100,51 @@ def evaluate_numpy(model: Model, clip_name=None, t=0.0):
     world = forward_kinematics(model.skeleton.parents, t_, q_, s_)
     verts, normals = skin(model.mesh, world)
     return world, verts, normals
+
+
+def _hamilton(a, b):
+    """Quaternion products ``a b`` (xyzw, broadcast over leading axes)."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
+def skin_dq(mesh, world):
+    """Dual-quaternion skinning (Kavan et al. 2008) written from the paper with scipy's rotations:
+    each palette matrix's rotation (scipy's nearest rotation) and translation as a unit dual
+    quaternion ``(q, 1/2 t q)``, its remaining linear part ``K = R^T S`` blended linearly; a
+    vertex's influences brought to its first influence's hemisphere, blended, normalised, and
+    applied as the sandwich ``q (K v) q* + 2 d q*``."""
+    from scipy.spatial.transform import Rotation
+
+    palette = world[mesh.palette_joints] @ mesh.palette_inverse_bind.astype(float)
+    rot = Rotation.from_matrix(palette[:, :3, :3])
+    q = rot.as_quat()  # xyzw
+    t = np.concatenate([palette[:, :3, 3], np.zeros((len(palette), 1))], axis=1)
+    d = 0.5 * _hamilton(t, q)
+    k = np.einsum("pji,pjk->pik", rot.as_matrix(), palette[:, :3, :3])
+    first = q[mesh.influence_joints[:, 0]]
+    real = np.zeros((mesh.num_vertices, 4))
+    dual = np.zeros((mesh.num_vertices, 4))
+    lin = np.zeros((mesh.num_vertices, 3, 3))
+    for c in range(mesh.max_influences):
+        j = mesh.influence_joints[:, c]
+        w = mesh.influence_weights[:, c].astype(float)
+        sign = np.where(np.einsum("vi,vi->v", q[j], first) < 0, -1.0, 1.0)
+        real += (w * sign)[:, None] * q[j]
+        dual += (w * sign)[:, None] * d[j]
+        lin += w[:, None, None] * k[j]
+    norm = np.linalg.norm(real, axis=1, keepdims=True)
+    real, dual = real / norm, dual / norm
+    conj = real * np.array([-1.0, -1.0, -1.0, 1.0])
+
+    def rotate(v):
+        p = np.concatenate([v, np.zeros((len(v), 1))], axis=1)
+        return _hamilton(_hamilton(real, p), conj)[:, :3]
+
+    shift = 2.0 * _hamilton(dual, conj)[:, :3]
+    out = rotate(np.einsum("vij,vj->vi", lin, mesh.positions.astype(float))) + shift
+    nrm = rotate(np.einsum("vij,vj->vi", lin, mesh.normals.astype(float)))
+    length = np.linalg.norm(nrm, axis=1, keepdims=True)
+    return out, np.where(length > 0, nrm / np.where(length > 0, length, 1), 0)

@@ -265,3 +265,13 @@ def test_bench_render_times_each_phase_with_lod_off_and_on(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "| 6 | 640x360 | whole | off |" in printed and "Pose sharing" in printed
     assert main(["bench", "--render", "--sizes", "0", "--out", str(tmp_path / "x.json")]) == 2
+
+
+def test_bench_skinning_times_both_methods_on_the_same_crowds(tmp_path, capsys):
+    out = tmp_path / "skinning.json"
+    assert main(["bench", "--skinning", "--sizes", "3", "--frames", "2", "--warmup", "1", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert rows and {r["characters"] for r in rows} == {3}
+    for r in rows:
+        assert r["linear_ms"] > 0 and r["dual_quaternion_ms"] > 0 and r["ratio"] > 0
+    assert "| procedural humanoid | 3 |" in capsys.readouterr().out
