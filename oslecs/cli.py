@@ -208,13 +208,21 @@ def describe(model, joints: bool = True) -> str:
             lines.append(f"    {j:4d} {'  ' * depth[j]}{sk.names[j]}")
     lines.append(f"  clips: {len(model.clips)}")
     for name, clip in model.clips.items():
+        morphed = sum(len(t.channels) for t in clip.morph)
         lines.append(f"    {name}: {clip.duration:.4g} s, {clip.frame_count} frames, "
-                     f"{len(clip.animated_joints)} joints animated")
+                     f"{len(clip.animated_joints)} joints animated" + (f", {morphed} morph weights" if morphed else ""))
     lines.append(f"  mesh: {mesh.num_vertices} vertices, {mesh.num_triangles} triangles, "
                  f"{len(mesh.primitives)} primitives, up to {mesh.max_influences} influences per vertex")
     for p in mesh.primitives:
         tex = f", texture {p.material.texture.name or p.material.texture.path}" if p.material and p.material.texture else ""
         lines.append(f"    {p.name}: {p.vertex_count} vertices, {len(p.triangles)} triangles{tex}")
+    morphs = mesh.morphs
+    if morphs is not None:
+        lines.append(f"  morph targets: {morphs.count} (moving {len(morphs.touched())} of the {mesh.num_vertices} "
+                     "vertices)")
+        for m, name in enumerate(morphs.names):
+            moved = int(morphs.offsets[m + 1] - morphs.offsets[m])
+            lines.append(f"    {name}: {moved} vertices, default weight {float(morphs.defaults[m]):.3g}")
     return "\n".join(lines)
 
 

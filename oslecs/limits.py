@@ -78,10 +78,10 @@ def available_memory() -> int:
     return max(avail, 0)
 
 
-def row_bytes(layers: int, joints: int, vertices: int, level_vertices: int = 0) -> int:
+def row_bytes(layers: int, joints: int, vertices: int, level_vertices: int = 0, morphs: int = 0) -> int:
     """Bytes of one character's row in a model table: every column of systems.columns plus its
     entity id."""
-    return 8 + spec_bytes(column_specs(layers, joints, vertices, level_vertices))
+    return 8 + spec_bytes(column_specs(layers, joints, vertices, level_vertices, morphs))
 
 
 def spec_bytes(specs: dict) -> int:

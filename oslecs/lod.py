@@ -276,7 +276,8 @@ def _level(mesh: SkinnedMesh, sources, tris, error, ratio) -> MeshLevel:
     level = SkinnedMesh(positions=pick(mesh.positions), normals=pick(mesh.normals),
                         influence_joints=pick(mesh.influence_joints), influence_weights=pick(mesh.influence_weights),
                         palette_joints=mesh.palette_joints, palette_inverse_bind=mesh.palette_inverse_bind,
-                        primitives=tuple(prims), uvs=pick(mesh.uvs), colors=pick(mesh.colors))
+                        primitives=tuple(prims), uvs=pick(mesh.uvs), colors=pick(mesh.colors),
+                        morphs=None if mesh.morphs is None else mesh.morphs.on_vertices(source))
     return MeshLevel(level, source.astype(np.int32), float(error), float(ratio))
 
 

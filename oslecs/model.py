@@ -196,6 +196,8 @@ class Clip:
     flag_source : str
         ``"bits"`` when :attr:`component_flags` are authored animation bits (MD5), else
         ``"channels"`` (BVH) or ``"tracks"`` (glTF, synthetic clips).
+    morph : tuple of oslecs.morph.MorphTrack
+        Morph target weights the clip animates (glTF ``weights`` channels); empty: none.
     frame_count : int
         Number of distinct key times over all tracks (a BVH/MD5 clip: its frames).
     """
@@ -213,6 +215,7 @@ class Clip:
     moving_flags: np.ndarray
     frame_count: int = 0
     flag_source: str = "tracks"
+    morph: tuple = ()
 
     @classmethod
     def from_tracks(cls, name: str, num_joints: int, tracks: Mapping, *, duration: float | None = None,
@@ -406,6 +409,8 @@ class SkinnedMesh:
     palette_joints : (P,) int32
     palette_inverse_bind : (P, 4, 4) float32
     primitives : tuple of Primitive
+    morphs : oslecs.morph.MorphTargets or None
+        Morph targets (blend shapes) applied before skinning; None: none.
     """
 
     positions: np.ndarray
@@ -417,9 +422,12 @@ class SkinnedMesh:
     primitives: tuple = ()
     uvs: np.ndarray | None = None
     colors: np.ndarray | None = None
+    morphs: object = None
 
     def __post_init__(self):
         v = np.asarray(self.positions).reshape(-1, 3).shape[0]
+        if self.morphs is not None and self.morphs.vertices.size and int(self.morphs.vertices.max()) >= v:
+            raise ValueError(f"mesh: a morph target moves vertex {int(self.morphs.vertices.max())} of {v}")
         object.__setattr__(self, "positions", _frozen(np.asarray(self.positions).reshape(v, 3), np.float32))
         object.__setattr__(self, "normals", _frozen(np.asarray(self.normals).reshape(v, 3), np.float32))
         ij = np.asarray(self.influence_joints, dtype=np.int64)

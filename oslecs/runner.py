@@ -243,6 +243,8 @@ def build(scene: Scene, effect_kinds=None, *, max_memory: int | None = None) -> 
         for name in sorted({c for c in clips if c is not None}):
             sel = np.array([c == name for c in clips])
             world.set_layer(ids[sel], 0, clip=name)
+        if g["morph"]:
+            world.set_morph_weights(ids, {name: draw(w, seed, f"morph.{name}", keys) for name, w in g["morph"].items()})
         loco = g["locomotion"]
         first_free = 1
         if loco["clips"]:

@@ -87,6 +87,7 @@ class ModelRuntime:
         self.primitive_ranges = tuple((p.vertex_start, p.vertex_start + p.vertex_count) for p in mesh.primitives)
         self.dual_quaternion = model.skinning == "dual_quaternion"  # systems.dq_skinning
         self._dq_scratch = None
+        self._morph_bank(model, clips)
         self.levels = tuple(LevelSkin(level.mesh) for level in model.levels)
         counts = [level.num_vertices for level in self.levels]
         self.level_offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64) if counts else \
@@ -123,6 +124,60 @@ class ModelRuntime:
             self._dq_scratch = np.zeros((numba.config.NUMBA_NUM_THREADS, scratch_size(self.num_palette)))
         return self._dq_scratch
 
+    def _morph_bank(self, model, clips) -> None:
+        """The morph channels and every clip's morph tracks, flat (:mod:`systems.morph`): per (clip,
+        channel) its first key in ``morph_times``, its key count, its first value in
+        ``morph_values`` (cubic: three values a key) and interpolation; -1: not animated."""
+        from systems.morph import MorphSkin
+
+        morphs = model.mesh.morphs
+        m = 0 if morphs is None else morphs.count
+        self.morph_count = m
+        self.morph = None if morphs is None else MorphSkin(morphs)
+        self.morph_defaults = np.zeros(m, np.float32) if morphs is None else np.ascontiguousarray(morphs.defaults)
+        self.morph_joints = np.zeros(m, np.int32) if morphs is None else np.ascontiguousarray(morphs.joints)
+        self.morph_reference = np.zeros((0, m), np.float32)
+        nc = len(clips)
+        self.morph_key_start = np.full((nc, m), -1, np.int32)
+        self.morph_key_count = np.zeros((nc, m), np.int32)
+        self.morph_value_start = np.full((nc, m), -1, np.int32)
+        self.morph_interp = np.zeros((nc, m), np.int8)
+        times, values, nt, nv = [], [], 0, 0
+        for c, clip in enumerate(clips):
+            for track in clip.morph if m else ():
+                for k, channel in enumerate(track.channels):
+                    self.morph_key_start[c, channel] = nt
+                    self.morph_key_count[c, channel] = len(track.times)
+                    self.morph_value_start[c, channel] = nv
+                    self.morph_interp[c, channel] = track.interpolation
+                    times.append(track.times)
+                    values.append(track.values[:, k])
+                    nt += len(track.times)
+                    nv += len(track.values)
+        self.morph_times = np.ascontiguousarray(np.concatenate(times) if times else np.zeros(0), np.float32)
+        self.morph_values = np.ascontiguousarray(np.concatenate(values) if values else np.zeros(0), np.float32)
+        self._morph_scratch = None
+
+    def sample_morphs(self, clip: int, time: float) -> np.ndarray:
+        """``(M,) float32``: clip ``clip``'s morph weights at ``time`` (the defaults where it animates none)."""
+        out = self.morph_defaults.copy()
+        if clip < 0 or not self.morph_count:  # a mesh without the targets (a skeleton-only copy): none
+            return out
+        for track in self.model.clips[self.clip_names[clip]].morph:
+            out[track.channels] = track.sample(time)
+        return out
+
+    def morph_scratch(self, touched: int) -> np.ndarray:
+        """Working memory of the skin stage's morph pass (:mod:`systems.morph`), a row's worth per thread."""
+        from systems.morph import scratch_size
+
+        size = scratch_size(touched, self.num_palette)
+        if self._morph_scratch is None or self._morph_scratch.shape[1] < size:
+            import numba
+
+            self._morph_scratch = np.zeros((numba.config.NUMBA_NUM_THREADS, size))
+        return self._morph_scratch
+
     def mask_id(self, mask: JointMask) -> int:
         """Row of ``mask`` (a :class:`oslecs.masks.JointMask`) in :attr:`masks`, added on first use."""
         key = mask.key()
@@ -145,6 +200,8 @@ class ModelRuntime:
             self.reference_translation = np.ascontiguousarray(np.concatenate([self.reference_translation, t[None]]))
             self.reference_rotation = np.ascontiguousarray(np.concatenate([self.reference_rotation, q[None]]))
             self.reference_scale = np.ascontiguousarray(np.concatenate([self.reference_scale, s[None]]))
+            weights = self.sample_morphs(int(clip), float(time))
+            self.morph_reference = np.ascontiguousarray(np.concatenate([self.morph_reference, weights[None]]))
             self._reference_rows[key] = row
         return row
 
@@ -169,3 +226,6 @@ class LevelSkin:
                                                                                    mesh.influence_weights)
         self.skin_visit = visit_order(self.skin_count)
         self.num_vertices = mesh.num_vertices
+        from systems.morph import MorphSkin
+
+        self.morph = None if mesh.morphs is None else MorphSkin(mesh.morphs)

@@ -519,6 +519,12 @@ def _check_group(scene, i, group, problems):
 
     for k, name in enumerate(group["locomotion"]["clips"] or []):
         check_clip(name, f"{base}.locomotion.clips[{k}]")
+    morphs = model.mesh.morphs.names if model.mesh.morphs is not None else ()
+    for name in group["morph"] or {}:
+        if name not in morphs:
+            problems.append(Problem(f"{base}.morph.{name}", f"model {group['model']!r} has no morph target {name!r}"
+                                                            f"{_did_you_mean(name, morphs)}; its morph targets: "
+                                                            f"{', '.join(morphs) or '(none)'}"))
     clip = group["clip"]
     if isinstance(clip, Pick):
         for k, name in enumerate(clip.items):

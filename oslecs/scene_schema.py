@@ -108,6 +108,26 @@ def color(default=None, *, doc="", example="[0.8, 0.2, 0.2]"):
     return custom("colour [r, g, b] (0..1)", _color, default, doc=doc, example=example)
 
 
+def _morph_weights(value, path, problems):
+    """``{target name = number or distribution}`` (names checked against the model later)."""
+    if not isinstance(value, dict):
+        problems.append(Problem(path, f"expected a table of morph target name = weight, got {show(value)}"))
+        return None
+    out = {}
+    for name, weight in value.items():
+        where = f"{path}.{name}"
+        got = _distribution(weight, where, problems)
+        if isinstance(got, Pick):
+            problems.append(Problem(f"{where}.choice", f"expected numbers, got {show(list(got.items))}"))
+            continue
+        if isinstance(got, float) and not -1e3 <= got <= 1e3:
+            problems.append(Problem(where, f"expected a weight between -1000 and 1000, got {show(weight)}"))
+            continue
+        if got is not None:
+            out[name] = got
+    return out
+
+
 def color_choice(default=None, *, doc="", example="{choice = [[1, 0, 0], [0, 0, 1]]}"):
     def check(value, path, problems):
         if isinstance(value, dict):
@@ -501,6 +521,10 @@ CROWD = Table({
                             "speed); in-place cycles then walk over the ground", unit="m/s", example="1.13"),
     "tint": color_choice(None, doc="colour multiplier per character (default: the model's tint)"),
     "tint_jitter": number(0.0, doc="random brightness variation per character", low=0, high=1),
+    "morph": custom("table of morph target name = weight or distribution", _morph_weights, {},
+                    doc="morph target weights per character, fixed whatever the clips say (faces or body shapes "
+                        "varied across a crowd; `oslecs info MODEL` lists the targets)",
+                    example='{Smile = {uniform = [0, 1]}, Blink = 0}'),
     "layers": LAYER,
     "actions": ACTION,
     "effects": EFFECT,

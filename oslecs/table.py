@@ -65,11 +65,12 @@ class Table:
     def nbytes(self) -> int:
         """Bytes of the table's columns (every row of its capacity)."""
         rt = self.runtime
-        return self.capacity * row_bytes(self.layers, rt.num_joints, rt.num_vertices, rt.num_level_vertices)
+        return self.capacity * row_bytes(self.layers, rt.num_joints, rt.num_vertices, rt.num_level_vertices,
+                                         rt.morph_count)
 
     def _specs(self, layers: int) -> dict:
         rt = self.runtime
-        return column_specs(layers, rt.num_joints, rt.num_vertices, rt.num_level_vertices)
+        return column_specs(layers, rt.num_joints, rt.num_vertices, rt.num_level_vertices, rt.morph_count)
 
     def _allocate(self, capacity: int, layers: int) -> dict:
         # np.zeros: pages of unused capacity stay uncommitted; only non-zero initial values are written

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -20,6 +21,7 @@ from .feet import FeetControl
 from .layers import LayerControl, per_instance
 from .limits import MAX_LAYERS, MemoryBudget
 from .model import Model
+from .morph import MAX_WEIGHT
 from .table import Table, run_frame
 
 if TYPE_CHECKING:
@@ -274,6 +276,43 @@ class World(LayerControl, AttachmentControl, AgentControl, FeetControl):
         """
         ids = self._check_ids(ids)
         self._set_per_character(ids, "skin_enabled", np.broadcast_to(np.asarray(enabled, dtype=bool), ids.shape))
+
+    def set_morph_weights(self, ids: ArrayLike, weights) -> None:
+        """Fix morph target weights of characters (:mod:`oslecs.morph`), whatever their clips say.
+
+        ``weights``: a mapping of channel name (:func:`oslecs.morph.morph_names`) to a number or
+        one number per id (nan: back to the clips' weight), or None to give every channel back to
+        the clips. Takes effect from the characters' next step.
+        """
+        ids = self._check_ids(ids)
+        slots = self._entities.slot[ids]
+        for slot in np.unique(slots):
+            sel = slots == slot
+            table = self._table_list[int(slot)]
+            names = table.runtime.model.mesh.morphs.names if table.runtime.morph_count else ()
+            rows = self._entities.row[ids[sel]]
+            column = table.columns["morph_override"]
+            if weights is None:
+                column[rows] = np.nan
+                continue
+            if not isinstance(weights, Mapping):
+                raise ApiError(f"set_morph_weights: expected a mapping of morph target name to weight, or None; "
+                               f"got {type(weights).__name__}")
+            for name, value in weights.items():
+                if name not in names:
+                    raise ApiError(f"set_morph_weights: model {table.runtime.model.name!r} has no morph target "
+                                   f"{name!r}; its morph targets: {', '.join(map(repr, names)) or '(none)'}")
+                raw = np.asarray(value)
+                if raw.dtype.kind not in "iuf" or np.any(np.isinf(raw)) or np.any(np.abs(raw) > MAX_WEIGHT) \
+                        or raw.ndim > 1 or (raw.ndim == 1 and raw.shape != ids.shape):
+                    raise ApiError(f"set_morph_weights: {name!r}: expected a number within +-{MAX_WEIGHT:g} (nan: "
+                                   f"the clips' weight) or one per id ({len(ids)}), got {value!r}")
+                column[rows, names.index(name)] = np.broadcast_to(raw.astype(np.float64), ids.shape)[sel]
+
+    def morph_weights(self, model: Model) -> np.ndarray:
+        """``(N, M) float32``: the morph target weights ``model``'s characters were last skinned with
+        (channels in :func:`oslecs.morph.morph_names` order)."""
+        return self._column(model, "morph_weights")
 
     def set_mesh_level(self, ids: ArrayLike, level: ArrayLike) -> None:
         """Skin and draw characters at mesh level ``level`` (0: the full mesh; k: the model's

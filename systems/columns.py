@@ -8,11 +8,12 @@ from operator import is_
 import numpy as np
 
 
-def column_specs(layers: int, joints: int, vertices: int, level_vertices: int = 0) -> dict:
+def column_specs(layers: int, joints: int, vertices: int, level_vertices: int = 0, morphs: int = 0) -> dict:
     """name -> (shape after the instance axis, dtype, initial value; None: identity matrix). The
     skinning palette has no column: the skinning kernel keeps it in its scratch. ``level_vertices``:
-    the vertices of the model's mesh levels, all together (:mod:`oslecs.lod`)."""
-    j, v, lv = joints, vertices, level_vertices
+    the vertices of the model's mesh levels, all together (:mod:`oslecs.lod`); ``morphs``: its
+    morph channels (:mod:`oslecs.morph`)."""
+    j, v, lv, m = joints, vertices, level_vertices, morphs
     return {
         # clock and layers
         "layer_clip": ((layers,), np.int32, -1),
@@ -44,6 +45,9 @@ def column_specs(layers: int, joints: int, vertices: int, level_vertices: int = 
         # pose sharing (systems.pose_sharing): quantum of the shared sample times in seconds; 0: not shared
         "share_step": ((), np.float64, 0.0),
         "world_matrices": ((j, 4, 4), np.float32, 0.0),
+        # morph target weights (systems.morph): this frame's, and the per-character overrides (nan: none)
+        "morph_weights": ((m,), np.float32, 0.0),
+        "morph_override": ((m,), np.float32, np.nan),
         # skinned mesh (the skinning matrices live only in the skinning kernel's scratch)
         "skin_enabled": ((), np.int8, 1),  # 0: not drawn, keep the last skinned mesh (skinning skipped)
         "vertices": ((v, 3), np.float32, 0.0),
@@ -106,11 +110,11 @@ def aligned_zeros(shape, dtype, align: int = ALIGN) -> np.ndarray:
 
 
 @lru_cache(maxsize=256)
-def _checks(layers: int, joints: int, vertices: int, level_vertices: int) -> dict:
+def _checks(layers: int, joints: int, vertices: int, level_vertices: int, morphs: int) -> dict:
     """name -> (shape, dtype) of :func:`column_specs`, once per table shape (``live`` runs per stage
     and frame)."""
     return {name: (shape, np.dtype(dtype)) for name, (shape, dtype, _) in
-            column_specs(layers, joints, vertices, level_vertices).items()}
+            column_specs(layers, joints, vertices, level_vertices, morphs).items()}
 
 
 class Columns(dict):
@@ -197,7 +201,8 @@ def live(table, stage: str, *names):
         elif all(map(is_, map(columns.get, names), hit[3])):  # no Python frames
             return hit[4]
     rt = table.runtime
-    specs = _checks(columns["layer_clip"].shape[1], rt.num_joints, rt.num_vertices, rt.num_level_vertices)
+    specs = _checks(columns["layer_clip"].shape[1], rt.num_joints, rt.num_vertices, rt.num_level_vertices,
+                    rt.morph_count)
     arrays = []
     for name in names:
         arr = columns.get(name)

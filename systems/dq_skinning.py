@@ -108,6 +108,89 @@ def _entry(m, i, j, inv, p, out, at):
     out[at + 16] = c0 * s02 + c1 * s12 + c2 * s22
 
 
+@njit(inline="always", **JIT)
+def dq_palette(model, i, palette_joints, inverse_bind, pal):
+    """Row ``i``'s palette into ``pal`` (``ENTRY`` floats an entry), in one hemisphere; whether every
+    entry is rigid (its K the identity)."""
+    rigid = True
+    for p in range(palette_joints.shape[0]):
+        at = p * ENTRY
+        _entry(model, i, palette_joints[p], inverse_bind, p, pal, at)
+        # one hemisphere for the whole palette (entry 0's): near 180 degrees apart, noise alone
+        # would send neighbouring vertices opposite ways round
+        if pal[at] * pal[0] + pal[at + 1] * pal[1] + pal[at + 2] * pal[2] + pal[at + 3] * pal[3] < 0.0:
+            for e in range(8):
+                pal[at + e] = -pal[at + e]
+        if rigid and abs(pal[at + 8] - 1.0) + abs(pal[at + 12] - 1.0) + abs(pal[at + 16] - 1.0) \
+                + abs(pal[at + 9]) + abs(pal[at + 10]) + abs(pal[at + 11]) + abs(pal[at + 13]) \
+                + abs(pal[at + 14]) + abs(pal[at + 15]) > RIGID:
+            rigid = False  # a K that is not the identity: the vertices blend the K
+    return rigid
+
+
+@njit(inline="always", **JIT)
+def dq_vertex(pal, rigid, count, joints, weights, v, x0, x1, x2, m0, m1, m2, out_pos, out_nrm, o):
+    """Vertex ``v`` at bind position ``x`` and normal ``m``, skinned by the palette ``pal`` into
+    ``out_pos[o:o + 3]`` and ``out_nrm[o:o + 3]``."""
+    r0 = r1 = r2 = r3 = d0 = d1 = d2 = d3 = 0.0
+    k00 = k01 = k02 = k10 = k11 = k12 = k20 = k21 = k22 = 0.0
+    first = joints[v, 0] * ENTRY
+    for c in range(count[v]):
+        at = joints[v, c] * ENTRY
+        w = weights[v, c]
+        kw = w
+        if (pal[at] * pal[first] + pal[at + 1] * pal[first + 1] + pal[at + 2] * pal[first + 2]
+                + pal[at + 3] * pal[first + 3]) < -ANTIPODAL:
+            w = -w  # the antipode: the same rotation, on the first influence's side
+        r0 += w * pal[at]
+        r1 += w * pal[at + 1]
+        r2 += w * pal[at + 2]
+        r3 += w * pal[at + 3]
+        d0 += w * pal[at + 4]
+        d1 += w * pal[at + 5]
+        d2 += w * pal[at + 6]
+        d3 += w * pal[at + 7]
+        if not rigid:
+            k00 += kw * pal[at + 8]
+            k01 += kw * pal[at + 9]
+            k02 += kw * pal[at + 10]
+            k10 += kw * pal[at + 11]
+            k11 += kw * pal[at + 12]
+            k12 += kw * pal[at + 13]
+            k20 += kw * pal[at + 14]
+            k21 += kw * pal[at + 15]
+            k22 += kw * pal[at + 16]
+    inv = 1.0 / math.sqrt(max(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3, 1e-30))
+    r0, r1, r2, r3, d0, d1, d2, d3 = r0 * inv, r1 * inv, r2 * inv, r3 * inv, d0 * inv, d1 * inv, d2 * inv, d3 * inv
+    # translation: 2 * d * conj(r)
+    tx = 2.0 * (-d3 * r0 + d0 * r3 - d1 * r2 + d2 * r1)
+    ty = 2.0 * (-d3 * r1 + d1 * r3 - d2 * r0 + d0 * r2)
+    tz = 2.0 * (-d3 * r2 + d2 * r3 - d0 * r1 + d1 * r0)
+    # the rotation's matrix, times K
+    xx, yy, zz = r0 * r0, r1 * r1, r2 * r2
+    xy, xz, yz, wx, wy, wz = r0 * r1, r0 * r2, r1 * r2, r3 * r0, r3 * r1, r3 * r2
+    q00, q01, q02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
+    q10, q11, q12 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
+    q20, q21, q22 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
+    if not rigid:
+        q00, q01, q02 = (q00 * k00 + q01 * k10 + q02 * k20, q00 * k01 + q01 * k11 + q02 * k21,
+                         q00 * k02 + q01 * k12 + q02 * k22)
+        q10, q11, q12 = (q10 * k00 + q11 * k10 + q12 * k20, q10 * k01 + q11 * k11 + q12 * k21,
+                         q10 * k02 + q11 * k12 + q12 * k22)
+        q20, q21, q22 = (q20 * k00 + q21 * k10 + q22 * k20, q20 * k01 + q21 * k11 + q22 * k21,
+                         q20 * k02 + q21 * k12 + q22 * k22)
+    out_pos[o] = q00 * x0 + q01 * x1 + q02 * x2 + tx
+    out_pos[o + 1] = q10 * x0 + q11 * x1 + q12 * x2 + ty
+    out_pos[o + 2] = q20 * x0 + q21 * x1 + q22 * x2 + tz
+    y0 = q00 * m0 + q01 * m1 + q02 * m2
+    y1 = q10 * m0 + q11 * m1 + q12 * m2
+    y2 = q20 * m0 + q21 * m1 + q22 * m2
+    ln = 1.0 / math.sqrt(max(y0 * y0 + y1 * y1 + y2 * y2, 1e-30))
+    out_nrm[o] = y0 * ln
+    out_nrm[o + 1] = y1 * ln
+    out_nrm[o + 2] = y2 * ln
+
+
 @njit(parallel=True, **JIT)
 def skin_dq(model, rows, palette_joints, inverse_bind, positions, normals, count, joints, weights, scratch,
             vertices, skinned_normals, stride, offset):
@@ -116,87 +199,14 @@ def skin_dq(model, rows, palette_joints, inverse_bind, positions, normals, count
     float64, a row's palette. Scalar code, a row at a time (benchmarks/RESULTS.md: its cost)."""
     out_pos = vertices.reshape(-1)
     out_nrm = skinned_normals.reshape(-1)
-    nv = positions.shape[0]
-    npal = palette_joints.shape[0]
     for k in prange(rows.shape[0]):
         i = rows[k]
         pal = scratch[get_thread_id()]
-        rigid = True
-        for p in range(npal):
-            at = p * ENTRY
-            _entry(model, i, palette_joints[p], inverse_bind, p, pal, at)
-            # one hemisphere for the whole palette (entry 0's): near 180 degrees apart, noise alone
-            # would send neighbouring vertices opposite ways round
-            if pal[at] * pal[0] + pal[at + 1] * pal[1] + pal[at + 2] * pal[2] + pal[at + 3] * pal[3] < 0.0:
-                for e in range(8):
-                    pal[at + e] = -pal[at + e]
-            if rigid and abs(pal[at + 8] - 1.0) + abs(pal[at + 12] - 1.0) + abs(pal[at + 16] - 1.0) \
-                    + abs(pal[at + 9]) + abs(pal[at + 10]) + abs(pal[at + 11]) + abs(pal[at + 13]) \
-                    + abs(pal[at + 14]) + abs(pal[at + 15]) > RIGID:
-                rigid = False  # a K that is not the identity: the vertices blend the K
+        rigid = dq_palette(model, i, palette_joints, inverse_bind, pal)
         base = i * stride + offset
-        for v in range(nv):
-            r0 = r1 = r2 = r3 = d0 = d1 = d2 = d3 = 0.0
-            k00 = k01 = k02 = k10 = k11 = k12 = k20 = k21 = k22 = 0.0
-            first = joints[v, 0] * ENTRY
-            for c in range(count[v]):
-                at = joints[v, c] * ENTRY
-                w = weights[v, c]
-                kw = w
-                if (pal[at] * pal[first] + pal[at + 1] * pal[first + 1] + pal[at + 2] * pal[first + 2]
-                        + pal[at + 3] * pal[first + 3]) < -ANTIPODAL:
-                    w = -w  # the antipode: the same rotation, on the first influence's side
-                r0 += w * pal[at]
-                r1 += w * pal[at + 1]
-                r2 += w * pal[at + 2]
-                r3 += w * pal[at + 3]
-                d0 += w * pal[at + 4]
-                d1 += w * pal[at + 5]
-                d2 += w * pal[at + 6]
-                d3 += w * pal[at + 7]
-                if not rigid:
-                    k00 += kw * pal[at + 8]
-                    k01 += kw * pal[at + 9]
-                    k02 += kw * pal[at + 10]
-                    k10 += kw * pal[at + 11]
-                    k11 += kw * pal[at + 12]
-                    k12 += kw * pal[at + 13]
-                    k20 += kw * pal[at + 14]
-                    k21 += kw * pal[at + 15]
-                    k22 += kw * pal[at + 16]
-            inv = 1.0 / math.sqrt(max(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3, 1e-30))
-            r0, r1, r2, r3, d0, d1, d2, d3 = r0 * inv, r1 * inv, r2 * inv, r3 * inv, d0 * inv, d1 * inv, \
-                d2 * inv, d3 * inv
-            # translation: 2 * d * conj(r)
-            tx = 2.0 * (-d3 * r0 + d0 * r3 - d1 * r2 + d2 * r1)
-            ty = 2.0 * (-d3 * r1 + d1 * r3 - d2 * r0 + d0 * r2)
-            tz = 2.0 * (-d3 * r2 + d2 * r3 - d0 * r1 + d1 * r0)
-            # the rotation's matrix, times K
-            xx, yy, zz = r0 * r0, r1 * r1, r2 * r2
-            xy, xz, yz, wx, wy, wz = r0 * r1, r0 * r2, r1 * r2, r3 * r0, r3 * r1, r3 * r2
-            q00, q01, q02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
-            q10, q11, q12 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
-            q20, q21, q22 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
-            if not rigid:
-                q00, q01, q02 = (q00 * k00 + q01 * k10 + q02 * k20, q00 * k01 + q01 * k11 + q02 * k21,
-                                 q00 * k02 + q01 * k12 + q02 * k22)
-                q10, q11, q12 = (q10 * k00 + q11 * k10 + q12 * k20, q10 * k01 + q11 * k11 + q12 * k21,
-                                 q10 * k02 + q11 * k12 + q12 * k22)
-                q20, q21, q22 = (q20 * k00 + q21 * k10 + q22 * k20, q20 * k01 + q21 * k11 + q22 * k21,
-                                 q20 * k02 + q21 * k12 + q22 * k22)
-            x0, x1, x2 = positions[v, 0], positions[v, 1], positions[v, 2]
-            o = base + 3 * v
-            out_pos[o] = q00 * x0 + q01 * x1 + q02 * x2 + tx
-            out_pos[o + 1] = q10 * x0 + q11 * x1 + q12 * x2 + ty
-            out_pos[o + 2] = q20 * x0 + q21 * x1 + q22 * x2 + tz
-            x0, x1, x2 = normals[v, 0], normals[v, 1], normals[v, 2]
-            y0 = q00 * x0 + q01 * x1 + q02 * x2
-            y1 = q10 * x0 + q11 * x1 + q12 * x2
-            y2 = q20 * x0 + q21 * x1 + q22 * x2
-            ln = 1.0 / math.sqrt(max(y0 * y0 + y1 * y1 + y2 * y2, 1e-30))
-            out_nrm[o] = y0 * ln
-            out_nrm[o + 1] = y1 * ln
-            out_nrm[o + 2] = y2 * ln
+        for v in range(positions.shape[0]):
+            dq_vertex(pal, rigid, count, joints, weights, v, positions[v, 0], positions[v, 1], positions[v, 2],
+                      normals[v, 0], normals[v, 1], normals[v, 2], out_pos, out_nrm, base + 3 * v)
 
 
 def scratch_size(palette: int) -> int:

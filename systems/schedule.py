@@ -13,6 +13,7 @@ from .crowd import avoid_agents, drive_characters, move_agents, steer_agents
 from .effects import apply_post_effects, apply_pre_effects
 from .feet import plant_feet
 from .local_to_model import local_to_model
+from .morph import morph_weights
 from .pose_sharing import copy_shared_poses, share_poses
 from .sampling import sample_clips
 from .skinning import skin_meshes
@@ -84,6 +85,10 @@ FRAME = (
     Stage("blend_layers", blend_layers, "blend",
           reads=("layer_clip", "layer_weight", "layer_blend", "layer_mask", "layer_reference") + _SAMPLED,
           writes=_LOCAL, state_reads=("due", "shared"), rows="due rows, one of each shared pose"),
+    Stage("morph_weights", morph_weights, "morph",
+          reads=("layer_clip", "layer_sample_time", "layer_weight", "layer_blend", "layer_mask", "layer_reference",
+                 "morph_override"),
+          writes=("morph_weights",), state_reads=("due",), rows="due rows; nothing for a model without morph targets"),
     Stage("copy_shared_poses", copy_shared_poses, "copy", reads=_LOCAL, writes=_LOCAL, state_reads=("shared",),
           rows="rows that take a shared pose"),
     Stage("apply_pre_effects", apply_pre_effects, "pre", reads=("layer_clip", "layer_sample_time") + _LOCAL,
@@ -100,7 +105,7 @@ FRAME = (
           reads=("update_due", "placement", "placement_posed", "world_matrices"),
           writes=("placement_posed", "world_matrices"), state_reads=("due",), state_writes=("skin_due",),
           rows="held rows whose placement changed", repose=True),
-    Stage("skin_meshes", skin_meshes, "skin", reads=("world_matrices", "skin_enabled", "mesh_level"),
+    Stage("skin_meshes", skin_meshes, "skin", reads=("world_matrices", "skin_enabled", "mesh_level", "morph_weights"),
           writes=("vertices", "normals", "level_vertices", "level_normals"),
           state_reads=("due", "skin_due", "instance_shared", "shared", "effects", "feet"), state_writes=("instanced",),
           rows="due rows and moved held rows, skinning on", repose=True),

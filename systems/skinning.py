@@ -53,6 +53,9 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     that took a shared pose are not skinned either: ``table.instanced`` lists them with the row
     whose mesh they are drawn from (:func:`instanced_followers`).
 
+    A model with morph targets then skins again, per row and level, the vertices its channels
+    move, from their morphed bind positions (:func:`systems.morph.morph_vertices`).
+
     Characters are skinned LANES at a time; the last few of a crowd (see SINGLE_MAX) one at a
     time, with the same arithmetic: a character's mesh does not depend on its row or its crowd.
     """
@@ -80,25 +83,45 @@ def skin_meshes(table, dt: float = 0.0) -> None:
     if rt.dual_quaternion:
         _skin_dq_levels(rt, model, np.arange(n, dtype=np.int64) if rows is ALL_ROWS else rows, level, verts,
                         normals, level_verts, level_normals)
-        return
-    if _all_zero(level):
+    elif _all_zero(level):
         _skin(model, rows, single_count(count), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
               rt.bind_positions, rt.bind_normals, rt.skin_count, rt.skin_visit, rt.skin_joints, rt.skin_weights,
               rt.skin_scratch(), verts, normals, stream, 3 * rt.num_vertices, 0)
-        return
-    every = np.arange(n, dtype=np.int64) if rows is ALL_ROWS else rows
-    chosen = level[every]
+    else:
+        every = np.arange(n, dtype=np.int64) if rows is ALL_ROWS else rows
+        chosen = level[every]
+        for k in range(len(rt.levels) + 1):
+            at = every[chosen == k]
+            if not len(at):
+                continue
+            if k == 0:
+                data, out_v, out_n, offset = rt, verts, normals, 0
+            else:
+                data, out_v, out_n, offset = rt.levels[k - 1], level_verts, level_normals, 3 * rt.level_offsets[k - 1]
+            _skin(model, at, single_count(len(at)), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
+                  data.bind_positions, data.bind_normals, data.skin_count, data.skin_visit, data.skin_joints,
+                  data.skin_weights, rt.skin_scratch(), out_v, out_n, stream, 3 * out_v.shape[1], offset)
+    if rt.morph_count:
+        _morph_levels(table, model, np.arange(n, dtype=np.int64) if rows is ALL_ROWS else rows, level, verts,
+                      normals, level_verts, level_normals)
+
+
+def _morph_levels(table, model, rows, level, verts, normals, level_verts, level_normals) -> None:
+    """The morph pass (:func:`systems.morph.morph_vertices`) over ``rows``, each at its mesh level."""
+    from .morph import morph_vertices
+
+    rt = table.runtime
+    (weights,) = live(table, "skin_meshes.morph", "morph_weights")
+    chosen = level[rows]
     for k in range(len(rt.levels) + 1):
-        at = every[chosen == k]
+        at = rows[chosen == k]
         if not len(at):
             continue
         if k == 0:
-            data, out_v, out_n, offset = rt, verts, normals, 0
+            morph_vertices(rt, rt, model, at, weights, verts, normals, 3 * verts.shape[1], 0)
         else:
-            data, out_v, out_n, offset = rt.levels[k - 1], level_verts, level_normals, 3 * rt.level_offsets[k - 1]
-        _skin(model, at, single_count(len(at)), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
-              data.bind_positions, data.bind_normals, data.skin_count, data.skin_visit, data.skin_joints,
-              data.skin_weights, rt.skin_scratch(), out_v, out_n, stream, 3 * out_v.shape[1], offset)
+            morph_vertices(rt, rt.levels[k - 1], model, at, weights, level_verts, level_normals,
+                           3 * level_verts.shape[1], 3 * rt.level_offsets[k - 1])
 
 
 def _skin_dq_levels(rt, model, rows, level, verts, normals, level_verts, level_normals) -> None:
@@ -123,8 +146,8 @@ def instanced_followers(table, enabled, level):
     """``(count, followers (k,), leaders (k,))``: the rows that took a shared pose
     (:mod:`systems.pose_sharing`) whose mesh is their leader's moved by ``placement[f] @
     inv(placement[l])``, so they need no skinning of their own: both skinned and at one mesh level,
-    neither in an effect group nor planting feet (which change a row's pose after the copy);
-    None without shared poses this frame."""
+    neither in an effect group nor planting feet (which change a row's pose after the copy), with
+    the same morph weights; None without shared poses this frame."""
     from .pose_sharing import _current
 
     shared = _current(table)
@@ -132,6 +155,9 @@ def instanced_followers(table, enabled, level):
         return None
     f, lead = shared[2], shared[3]
     ok = (enabled[f] != 0) & (enabled[lead] != 0) & (level[f] == level[lead]) & (level[f] >= 0)
+    if table.runtime.morph_count:  # a follower with a face of its own (morph weights) is skinned
+        w = table.columns["morph_weights"]
+        ok &= np.all(w[f] == w[lead], axis=1)
     own = [g.rows for g in table.effects] + ([table.feet.rows] if table.feet is not None else [])
     if own:
         mine = np.zeros(table.count, np.bool_)

@@ -94,11 +94,35 @@ def skin(mesh, world):
     return out, nrm
 
 
+def morph_weights(model: Model, clip_name=None, t=0.0):
+    """``(M,)`` morph weights of ``model`` playing ``clip_name`` at ``t``: the defaults, replaced
+    where the clip animates a channel (its keys interpolated as any track's)."""
+    morphs = model.mesh.morphs
+    w = np.asarray(morphs.defaults, float).copy()
+    if clip_name is not None:
+        for track in model.clips[clip_name].morph:
+            w[track.channels] = sample_track(track.times, track.values, track.interpolation, None, t)
+    return w
+
+
+def morphed(mesh, weights):
+    """``mesh`` with its morph targets applied densely: ``bind + sum_m w_m delta_m``."""
+    import dataclasses
+
+    if mesh.morphs is None:
+        return mesh
+    dp, dn = mesh.morphs.dense(mesh.num_vertices)
+    w = np.asarray(weights, float)[:, None, None]
+    return dataclasses.replace(mesh, positions=mesh.positions + (w * dp).sum(0),
+                               normals=mesh.normals + (w * dn).sum(0), morphs=None)
+
+
 def evaluate_numpy(model: Model, clip_name=None, t=0.0):
     """``(world (J, 4, 4), vertices (V, 3), normals (V, 3))`` in float64."""
     t_, q_, s_ = local_pose(model, clip_name, t)
     world = forward_kinematics(model.skeleton.parents, t_, q_, s_)
-    verts, normals = skin(model.mesh, world)
+    mesh = model.mesh if model.mesh.morphs is None else morphed(model.mesh, morph_weights(model, clip_name, t))
+    verts, normals = skin(mesh, world)
     return world, verts, normals
 
 

@@ -31,6 +31,19 @@ def reference(relpath: str) -> dict:
         return json.load(f)
 
 
+def reference_files(kind: str, morph: bool = False) -> list:
+    """Pytest params of the assets of ``kind`` ("bvh", "gltf", "md5") that the shared reference's
+    index lists (``morph``: only those with morph targets; one skipped param when the reference is
+    absent)."""
+    index = REFERENCE / "index.json"
+    if not index.is_file():
+        return [pytest.param(None, marks=pytest.mark.skip(reason=f"no reference index at {index}"))]
+    with open(index) as f:
+        files = json.load(f)["files"]
+    return [pytest.param(e["asset"], id=e["asset"].split("/")[-1]) for e in files
+            if e["kind"] == kind and (not morph or e.get("morph_targets"))]
+
+
 def _numpy_evaluator(model, clip_name, t):
     from tests.npref import evaluate_numpy
 

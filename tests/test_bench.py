@@ -274,4 +274,5 @@ def test_bench_skinning_times_both_methods_on_the_same_crowds(tmp_path, capsys):
     assert rows and {r["characters"] for r in rows} == {3}
     for r in rows:
         assert r["linear_ms"] > 0 and r["dual_quaternion_ms"] > 0 and r["ratio"] > 0
-    assert "| procedural humanoid | 3 |" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "| procedural humanoid | 3 |" in printed and "| humanoid + 8 targets | 3 | 8 |" in printed

@@ -17,6 +17,13 @@ def test_info_lists_joints_clips_and_mesh(capsys):
     assert "mesh: 1728 vertices, 576 triangles" in out
 
 
+def test_info_lists_morph_targets(capsys):
+    assert main(["info", "--brief", str(asset("gltf/khronos/SimpleMorph/SimpleMorph.gltf"))]) == 0
+    out = capsys.readouterr().out
+    assert "animation_0: 4 s, 5 frames, 0 joints animated, 2 morph weights" in out
+    assert "morph targets: 2 (moving 1 of the 3 vertices)" in out and "0: 1 vertices, default weight 0.5" in out
+
+
 def test_info_bvh_frames_and_brief(capsys):
     assert main(["info", "--brief", str(asset("bvh/cmu_motionbuilder/walk.bvh"))]) == 0
     out = capsys.readouterr().out

@@ -11,7 +11,7 @@ import oslecs
 from oslecs import FormatError, FormatWarning
 from oslecs.model import ROTATION, TRANSLATION
 from tests.npref import evaluate_numpy
-from tests.shared import EVALUATORS, asset, reference
+from tests.shared import EVALUATORS, asset, reference, reference_files
 
 BVH_FILES = [
     "bvh/cmu_3dsmax/131_01.bvh",
@@ -78,6 +78,16 @@ def check_bvh_against_reference(relpath, evaluate, oracle="three"):
 @pytest.mark.parametrize("relpath", BVH_FILES)
 def test_reference(relpath, evaluate):
     check_bvh_against_reference(relpath, evaluate)
+
+
+@EVALUATORS
+@pytest.mark.parametrize("relpath", reference_files("bvh"))
+def test_every_referenced_file(relpath, evaluate):
+    """Every BVH file the shared reference's index lists (a file added there is covered here): it
+    matches the oracle of the reading the loader chose, three.js where the position channels add
+    to the OFFSETs, bvhio where they replace them (the two agree on files without such channels)."""
+    replace = _load_quiet(asset(relpath)).metadata.get("position_channels") == "replace"
+    check_bvh_against_reference(relpath, evaluate, oracle="bvhio" if replace else "three")
 
 
 @EVALUATORS

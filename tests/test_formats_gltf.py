@@ -20,7 +20,7 @@ from oslecs.formats.gltf_accessors import Accessors
 from oslecs.transforms import compose_trs, quat_from_axis_angle
 
 from .npref import evaluate_numpy
-from .shared import EVALUATORS, asset, reference
+from .shared import EVALUATORS, asset, reference, reference_files
 
 GLTF_ASSETS = [
     "gltf/khronos/CesiumMan.glb",
@@ -31,6 +31,8 @@ GLTF_ASSETS = [
     "gltf/quaternius/robot.glb",
     "gltf/greenman/greenman.glb",
 ]
+#: Every glTF file the shared reference covers (its index), so a file added there is tested here.
+REFERENCED = reference_files("gltf")
 
 
 # ------------------------------------------------------------------------------- reference tests
@@ -52,6 +54,10 @@ def check_gltf_against_reference(relpath, evaluate):
         # as they are (joint matrices scaled by |q|^2), we normalise them, so we differ from the
         # reference by up to ~3e-4 in the matrices and ~5e-4 in the vertices (reference README).
         tol, rot_tol = 1e-3, 1e-3
+    if relpath.endswith("BrainStem.glb"):
+        # rotation keys up to 9.6e-6 off unit length: three uses them as stored outside its lerps
+        # (matrices scaled by |q|^2, up to 2e-5), we normalise them (reference README, notes)
+        rot_tol = 5e-5
     joint_of_node = model.metadata["joint_of_node"]
     joints = [joint_of_node[j["node"]] for j in ref["joints"]]
     for j, rj in zip(joints, ref["joints"]):
@@ -80,10 +86,13 @@ def check_gltf_against_reference(relpath, evaluate):
         world = np.asarray(world, float)[joints]
         ref_pos = np.asarray(state["joints"]["world_position"], float)
         ref_mat = np.asarray(state["joints"]["world_matrix"], float).reshape(-1, 4, 4).transpose(0, 2, 1)
+        some = len(joints) > 0  # a file of rigid morph meshes has no skin joints
         diffs = {
-            "position": np.abs(world[:, :3, 3] - ref_pos).max(),
-            "rotation/scale": np.abs(world[:, :3, :3] - ref_mat[:, :3, :3]).max(),
-            "translation": np.abs(world[:, :3, 3] - ref_mat[:, :3, 3]).max(),
+            "position": np.abs(world[:, :3, 3] - ref_pos).max() if some else 0.0,
+            # relative to the matrices' scale (FBX2glTF rigs carry x100 armature scales)
+            "rotation/scale": np.abs(world[:, :3, :3] - ref_mat[:, :3, :3]).max()
+            / max(1.0, np.linalg.norm(ref_mat[:, :3, :3], axis=1).max()) if some else 0.0,
+            "translation": np.abs(world[:, :3, 3] - ref_mat[:, :3, 3]).max() if some else 0.0,
             "vertices": max(np.abs(np.asarray(verts, float)[r] - np.asarray(v, float).reshape(-1, 3)).max()
                             for r, v in zip(ranges, state["vertices"])),
         }
@@ -97,7 +106,7 @@ def check_gltf_against_reference(relpath, evaluate):
 
 
 @EVALUATORS
-@pytest.mark.parametrize("relpath", GLTF_ASSETS)
+@pytest.mark.parametrize("relpath", REFERENCED)
 def test_against_three_reference(relpath, evaluate):
     check_gltf_against_reference(relpath, evaluate)
 
@@ -457,7 +466,8 @@ def test_materials_textures_matrix_names(tmp_path):
                 name="dup")
     b.animation([(0, "scale", [0.0, 1.0], [[1, 1, 1], [3, 3, 3]], "LINEAR")], name="dup")
     b.animation([(0, "scale", [0.0, 1.0], [[1, 1, 1], [3, 3, 3]], "LINEAR")])
-    model = oslecs.load(b.write(tmp_path))
+    with pytest.warns(FormatWarning, match=r"channels\[1\]: a weights channel for node 0, which has no morph"):
+        model = oslecs.load(b.write(tmp_path))
     mats = [p.material for p in model.mesh.primitives]
     assert mats[0].name == "red" and mats[0].base_color == (1.0, 0.0, 0.0, 0.5) and mats[0].double_sided
     assert mats[0].texture.name == "skin" and mats[0].texture.data == png and mats[0].texture.mime_type == "image/png"
@@ -468,7 +478,7 @@ def test_materials_textures_matrix_names(tmp_path):
     np.testing.assert_allclose(sk.rest_translation[0], [1, 2, 3])
     np.testing.assert_allclose(sk.rest_scale[0], [2, 2, 2])
     assert list(model.clips) == ["dup", "dup_1", "animation_2"]
-    assert model.clips["dup"].track(0, 0) is not None  # weights channel ignored, no error
+    assert model.clips["dup"].track(0, 0) is not None and not model.clips["dup"].morph  # weights channel ignored
 
 
 # ------------------------------------------------------------------------------ malformed input

@@ -11,7 +11,7 @@ from oslecs.formats import md5
 from oslecs.model import COMPONENT_BITS, ROTATION, TRANSLATION
 from oslecs.transforms import quat_normalize, quat_to_matrix
 from tests.npref import evaluate_numpy
-from tests.shared import EVALUATORS, asset, reference
+from tests.shared import EVALUATORS, asset, reference, reference_files
 
 TOL = 1e-3  # file units (Bob is about 67 units tall; the reference is assimp's float32)
 
@@ -83,6 +83,13 @@ def check_md5_against_reference(relpath, evaluate):
 # --- reference tests ---------------------------------------------------------------------------
 
 
+
+
+@EVALUATORS
+@pytest.mark.parametrize("relpath", reference_files("md5"))
+def test_every_referenced_file(relpath, evaluate):
+    """Every MD5 file the shared reference's index lists (a file added there is covered here)."""
+    check_md5_against_reference(relpath, evaluate)
 
 
 @EVALUATORS

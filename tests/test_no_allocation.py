@@ -28,6 +28,7 @@ import systems.effects
 import systems.feet
 import systems.gait
 import systems.local_to_model
+import systems.morph
 import systems.pose_sharing
 import systems.sampling
 import systems.skinning
@@ -43,7 +44,7 @@ from tests.synth import random_model
 MODULES = (systems.update_rate, systems.clock, systems.pose_sharing, systems.sampling, systems.blending,
            systems.local_to_model, systems.skinning, oslecs.attachments, oslecs.effects_library, oslecs.ik,
            systems.feet, oslecs.ground, systems.steering, systems.avoidance, systems.gait, oslecs.culling,
-           systems.dq_skinning)
+           systems.dq_skinning, systems.morph)
 ALLOCATOR = re.compile(r"call [^\n]*@\"?(NRT_MemInfo_alloc\w*|NRT_MemInfo_new\w*|NRT_Allocate\w*)")
 
 
@@ -61,6 +62,11 @@ def _run_every_stage():
         world.add_effect(ids, kind, joints, **({"target": (0.1, 0.2, 0.3)} if kind == "two_bone_ik" else {}))
     world.attach(world.spawn(prop, 3), ids[:3], "j5")
     world.spawn(with_skinning(random_model(5, joints=4, vertices=20), "dual_quaternion"), 3, clip="c0")
+    from tests.test_morph import _morph_model
+
+    for method in ("linear", "dual_quaternion"):  # morph targets: the weights stage and the skin stage's pass
+        morphing = with_skinning(_morph_model(6), method)
+        world.set_morph_weights(world.spawn(morphing, 3, clip="c0"), {"m1": 0.5})
     world.set_ground(HeightField([[0.0, 0.3], [0.2, 0.5]], origin=(-1.0, -1.0), spacing=2.0))
     world.plant_feet(ids, legs=[[sk.names[j] for j in chain]])
     world.set_obstacles([Circle((5.0, 5.0), 0.5)])
@@ -134,7 +140,8 @@ def test_the_frames_kernels_call_no_allocator():
     names = {name for name, _ in checked}
     expected = {"systems.sampling._sample", "systems.blending._blend", "systems.clock._advance",
                 "systems.clock._advance_serial", "systems.local_to_model._fk", "systems.skinning._skin",
-                "systems.skinning._skin_single", "systems.dq_skinning.skin_dq",
+                "systems.skinning._skin_single", "systems.dq_skinning.skin_dq", "systems.morph._weights",
+                "systems.morph._morph",
                 "systems.update_rate._schedule", "systems.update_rate._move_held", "systems.pose_sharing._group",
                 "systems.pose_sharing._copy", "oslecs.attachments._place", "systems.feet._plant",
                 "systems.feet._plant_one", "systems.feet._overstretched", "oslecs.ground.height_at",

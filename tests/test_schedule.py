@@ -55,7 +55,9 @@ class _Recording(dict):
 def _world(rates: bool, sharing: bool):
     """A world with two layers, pre- and post-effects, and, as asked, update rates (with held rows
     that move) and pose sharing among rows of one clip."""
-    model = random_model(5, joints=9)
+    from tests.test_morph import _morph_model
+
+    model = _morph_model(5, joints=9)  # with morph targets: the weights stage and the skin's morph pass run
     # a mesh level (the mesh itself will do): some rows are skinned at it, some are impostors
     model = dataclasses.replace(model, levels=(MeshLevel(model.mesh, np.arange(model.mesh.num_vertices), 0.0, 0.5),))
     world = World()
@@ -69,6 +71,7 @@ def _world(rates: bool, sharing: bool):
     world.set_ground(HeightField([[0.0, 0.2], [0.1, 0.4]], origin=(-1.0, -1.0), spacing=2.0))  # feet follow it
     world.plant_feet(ids, legs=[["j4", "j5", "j8"], ["j1", "j2", "j3"]])
     world.set_mesh_level(ids, [0, 1, 0, -1] * 3)
+    world.set_morph_weights(ids[::2], {"m1": 0.7})
     if rates:
         world.set_update_rate(ids, [1, 2, 3] * 4)
     if sharing:
@@ -144,9 +147,12 @@ def test_every_stage_runs_on_zero_instances(stage):
 
 @pytest.mark.parametrize("stage", FRAME, ids=[s.name for s in FRAME])
 def test_stages_reject_a_broken_column(stage):
-    model = random_model(1)
+    from tests.test_morph import _morph_model
+
+    model = _morph_model(1, joints=7)  # with morph targets, so that their stage and pass run
     world = World()
     ids = world.spawn(model, 3, clip="c0")
+    world.set_morph_weights(ids[:1], {"m0": 0.5})
     world.set_update_rate(ids, [1, 2, 2])  # a held row, so that the update-rate stages run too
     world.set_pose_sharing(ids, 0.5)  # and the pose-sharing ones
     table = world.table(model)

@@ -12,12 +12,17 @@ Mapping onto the asset model:
   node without a skin gets a palette entry for that node (identity inverse bind, weight 1);
 - the primitives of every mesh node, in node index order, are concatenated into one
   :class:`~oslecs.model.SkinnedMesh`;
-- translation/rotation/scale animation channels become clip tracks (morph ``weights`` channels
-  are ignored).
+- translation/rotation/scale animation channels become clip tracks;
+- morph targets (POSITION and NORMAL deltas; TANGENT ones are not used) become the mesh's
+  :class:`~oslecs.morph.MorphTargets`, a channel per target of each node with a mesh (named by
+  ``mesh.extras.targetNames``, prefixed by the node's name where several nodes have targets),
+  with the node's default weights; ``weights`` animation channels become the clip's
+  :class:`~oslecs.morph.MorphTrack` s.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import struct
@@ -395,6 +400,7 @@ def _build_mesh(path, doc, acc, joint_of_node, palettes):
     palette_joints = [p for _, jidx, _ in palettes for p in jidx]
     palette_ibm = [m for _, _, ibm in palettes for m in ibm]
     materials = {}
+    morph_nodes, morph_parts = {}, []  # node -> (mesh, targets); (node, first vertex, [(dpos, dnrm)])
     vstart = 0
     for ni, node in enumerate(doc.nodes):
         if node.mesh is None:
@@ -462,6 +468,16 @@ def _build_mesh(path, doc, acc, joint_of_node, palettes):
                     palette_ibm.append(np.eye(4))
                 joints = np.full((v, 1), rigid[ni], np.int64)
                 weights = np.ones((v, 1))
+            targets = _targets(path, acc, prim, v, where)
+            if targets:
+                base = morph_nodes.setdefault(ni, (mi, len(targets)))
+                if base[1] != len(targets):
+                    raise FormatError(path, f"{len(targets)} morph targets where the mesh's first primitive has "
+                                            f"{base[1]}", where=f"{where}.targets")
+                morph_parts.append((ni, vstart, targets))
+            elif ni in morph_nodes:
+                raise FormatError(path, "no morph targets where the mesh's first primitive has "
+                                        f"{morph_nodes[ni][1]}", where=f"{where}.targets")
             material = None
             if prim.material is not None:
                 mat_i = index(path, prim.material, len(doc.materials), f"{where}.material", "materials")
@@ -503,12 +519,93 @@ def _build_mesh(path, doc, acc, joint_of_node, palettes):
         palette_joints=np.array(palette_joints, dtype=np.int64).reshape(-1),
         palette_inverse_bind=np.array(palette_ibm, dtype=np.float64).reshape(-1, 4, 4),
         primitives=tuple(prims), uvs=cat(2, 2, 0.0), colors=cat(3, 4, 1.0),
+        morphs=_morph_targets(path, doc, morph_nodes, morph_parts, joint_of_node),
     )
-    return mesh, tuple(sources)
+    channels, first = {}, 0  # morph node -> (its first channel, its channels)
+    for ni, (_, count) in morph_nodes.items():
+        channels[ni] = (first, count)
+        first += count
+    return mesh, tuple(sources), channels
+
+
+def _targets(path, acc, prim, v, where) -> list:
+    """``[(position deltas (V, 3), normal deltas (V, 3) or None)]``: the primitive's morph targets."""
+    targets = prim.targets
+    if targets is None:
+        return []
+    out = []
+    for ti, target in enumerate(need_list(path, targets, f"{where}.targets")):
+        tw = f"{where}.targets[{ti}]"
+        if not isinstance(target, dict) and not is_object(target):
+            raise FormatError(path, f"expected an object, got {target!r}", where=tw)
+        attrs = target if isinstance(target, dict) else vars(target)
+        deltas = []
+        for name in ("POSITION", "NORMAL"):
+            if attrs.get(name) is None:
+                deltas.append(None)
+                continue
+            d = acc.read(attrs[name], f"{tw}.{name}", types=("VEC3",), components=(FLOAT, BYTE, SHORT))
+            if len(d) != v:
+                raise FormatError(path, f"{len(d)} deltas for the primitive's {v} vertices", where=f"{tw}.{name}")
+            if not np.all(np.isfinite(d)):
+                raise FormatError(path, "deltas are not finite", where=f"{tw}.{name}")
+            deltas.append(d)
+        out.append((np.zeros((v, 3)) if deltas[0] is None else deltas[0], deltas[1]))
+    return out
+
+
+def _default_weights(path, node, mesh, count, where) -> np.ndarray:
+    """A morph node's default weights: ``node.weights``, else ``mesh.weights``, else 0 (glTF)."""
+    for value, w in ((node.weights, f"{where}.weights"), (mesh.weights, "mesh.weights")):
+        if value is None:
+            continue
+        weights = np.asarray(need_list(path, value, w), dtype=object)
+        if len(weights) != count or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                            and np.isfinite(x) for x in weights):
+            raise FormatError(path, f"expected {count} finite numbers (one per morph target), got {value!r}", where=w)
+        return weights.astype(np.float64)
+    return np.zeros(count)
+
+
+def _morph_targets(path, doc, morph_nodes, morph_parts, joint_of_node):
+    """The mesh's :class:`~oslecs.morph.MorphTargets` (channels: each morph node's targets, in node
+    order), or None."""
+    if not morph_nodes:
+        return None
+    from ..morph import MorphTargets
+
+    names, defaults, joints, start = [], [], [], {}
+    several = len(morph_nodes) > 1
+    for ni, (mi, count) in morph_nodes.items():
+        node, mesh = doc.nodes[ni], doc.meshes[mi]
+        start[ni] = len(names)
+        extras = mesh.extras if is_object(mesh.extras) else None
+        given = getattr(extras, "targetNames", None) if extras is not None else None
+        own = [str(x) for x in given] if isinstance(given, list) and len(given) == count else \
+            [str(k) for k in range(count)]
+        label = node.name if isinstance(node.name, str) and node.name else f"node_{ni}"
+        names += [f"{label}/{n}" if several else n for n in own]
+        defaults.append(_default_weights(path, node, mesh, count, f"nodes[{ni}]"))
+        joints += [joint_of_node[ni]] * count
+    if len(set(names)) != len(names):  # repeated targetNames: number them
+        names = [f"{n}#{k}" if names.count(n) > 1 else n for k, n in enumerate(names)]
+    entries = [[] for _ in names]
+    for ni, first, targets in morph_parts:
+        for k, (dpos, dnrm) in enumerate(targets):
+            moved = np.flatnonzero(np.any(dpos != 0, axis=1) | (np.any(dnrm != 0, axis=1) if dnrm is not None
+                                                                  else False))
+            entries[start[ni] + k].append((first + moved, dpos[moved],
+                                           dnrm[moved] if dnrm is not None else np.zeros((len(moved), 3))))
+    counts = [sum(len(e[0]) for e in ch) for ch in entries]
+    cat = (lambda i, w: np.concatenate([e[i] for ch in entries for e in ch]) if sum(counts)
+           else np.zeros((0,) + ((w,) if w else ())))
+    return MorphTargets(names=tuple(names), defaults=np.concatenate(defaults), joints=np.array(joints),
+                        offsets=np.concatenate([[0], np.cumsum(counts)]), vertices=cat(0, 0), positions=cat(1, 3),
+                        normals=cat(2, 3))
 
 
 # -------------------------------------------------------------------------------------- animations
-def _build_clips(path, doc, acc, joint_of_node):
+def _build_clips(path, doc, acc, joint_of_node, morph_channels):
     clips = {}
     n_nodes = len(doc.nodes)
     for ai, anim in enumerate(doc.animations):
@@ -521,6 +618,7 @@ def _build_clips(path, doc, acc, joint_of_node):
         samplers = need_list(path, anim.samplers, f"{aw}.samplers", objects=True)
         decoded = {}
         tracks = {}
+        morph = {}  # node -> MorphTrack
         for ci, ch in enumerate(need_list(path, anim.channels, f"{aw}.channels", objects=True)):
             cw = f"{aw}.channels[{ci}]"
             target = need_object(path, ch.target, f"{cw}.target")
@@ -529,6 +627,15 @@ def _build_clips(path, doc, acc, joint_of_node):
             if not isinstance(target.path, str):
                 raise FormatError(path, f"expected a string, got {target.path!r}", where=f"{cw}.target.path")
             if target.path == "weights":
+                if target.node is not None:
+                    node = index(path, target.node, n_nodes, f"{cw}.target.node", "nodes")
+                    si = index(path, ch.sampler, len(samplers), f"{cw}.sampler", "samplers")
+                    if node not in morph_channels:
+                        warnings.warn(f"{path}: {cw}: a weights channel for node {node}, which has no morph targets; "
+                                      "channel ignored", FormatWarning, stacklevel=3)
+                        continue
+                    morph[node] = _weights_track(path, acc, samplers[si], morph_channels[node],
+                                                 f"{aw}.samplers[{si}]")
                 continue
             if target.path not in CHANNELS:
                 warnings.warn(f"{path}: {cw}.target.path: unsupported path {target.path!r}; channel ignored",
@@ -548,10 +655,40 @@ def _build_clips(path, doc, acc, joint_of_node):
                               FormatWarning, stacklevel=3)
             tracks[(joint, channel)] = decoded[key]
         try:
-            clips[name] = Clip.from_tracks(name, len(doc.nodes), tracks)
+            duration = max([float(t[0][-1]) for t in tracks.values()] + [float(m.times[-1]) for m in morph.values()],
+                           default=0.0)
+            keys = [np.asarray(t[0], np.float32) for t in tracks.values()] + [m.times for m in morph.values()]
+            clip = Clip.from_tracks(name, len(doc.nodes), tracks, duration=duration,
+                                    frame_count=len(np.unique(np.concatenate(keys))) if keys else 0)
         except ValueError as e:
             raise FormatError(path, str(e), where=aw) from None
+        clips[name] = dataclasses.replace(clip, morph=tuple(morph[n] for n in sorted(morph))) if morph else clip
     return clips
+
+
+def _weights_track(path, acc, sampler, channels, where):
+    """A ``weights`` channel's sampler as a :class:`~oslecs.morph.MorphTrack` of the node's channels."""
+    from ..morph import INTERPOLATIONS, MorphTrack
+
+    interp = sampler.interpolation or "LINEAR"
+    if not isinstance(interp, str) or interp not in INTERPOLATIONS:
+        raise FormatError(path, f"unknown interpolation {interp!r} (expected LINEAR, STEP or CUBICSPLINE)",
+                          where=f"{where}.interpolation")
+    if sampler.input is None or sampler.output is None:
+        raise FormatError(path, "sampler needs an input and an output accessor", where=where)
+    times = acc.read(sampler.input, f"{where}.input", types=("SCALAR",), components=(FLOAT,)).reshape(-1)
+    values = acc.read(sampler.output, f"{where}.output", types=("SCALAR",),
+                      components=(FLOAT, BYTE, UBYTE, SHORT, USHORT), normalize=True).reshape(-1)
+    first, count = channels
+    per_key = 3 if interp == "CUBICSPLINE" else 1
+    if len(values) != per_key * len(times) * count:
+        raise FormatError(path, f"output has {len(values)} weights for {len(times)} key times x {count} morph "
+                                f"targets ({interp} needs {per_key * len(times) * count})", where=where)
+    try:
+        return MorphTrack(channels=np.arange(first, first + count), times=times,
+                          values=values.reshape(per_key * len(times), count), interpolation=INTERPOLATIONS[interp])
+    except ValueError as e:
+        raise FormatError(path, str(e), where=where) from None
 
 
 def _sampler(path, acc, sampler, channel, where):
@@ -603,8 +740,8 @@ def load(path: str | os.PathLike, **options) -> Model:
         doc, bin_chunk = _read_document(path, reader)
         acc = Accessors(path, doc, bin_chunk)
         skeleton, node_of_joint, joint_of_node, palettes = _build_skeleton(path, doc, acc)
-        mesh, sources = _build_mesh(path, doc, acc, joint_of_node, palettes)
-        clips = _build_clips(path, doc, acc, joint_of_node)
+        mesh, sources, morph_channels = _build_mesh(path, doc, acc, joint_of_node, palettes)
+        clips = _build_clips(path, doc, acc, joint_of_node, morph_channels)
     except (FormatError, ApiError):
         raise
     except (TypeError, AttributeError, KeyError, IndexError, ValueError, OverflowError) as e:
