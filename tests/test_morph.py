@@ -240,7 +240,7 @@ def test_loader_names_defaults_and_pinpoint_errors(tmp_path):
     doc = json.loads(path.read_text())
     doc["meshes"][0]["weights"] = [0.5]
     path.write_text(json.dumps(doc))
-    with pytest.raises(oslecs.FormatError, match=r"mesh\.weights.*expected 2 finite numbers"):
+    with pytest.raises(oslecs.FormatError, match=r"meshes\[0\]\.weights.*expected 2 finite numbers"):
         oslecs.load(path)
     doc["meshes"][0]["weights"] = [0.5, 0.5]
     doc["meshes"][0]["primitives"][0]["targets"][1]["POSITION"] = 99

@@ -554,9 +554,9 @@ def _targets(path, acc, prim, v, where) -> list:
     return out
 
 
-def _default_weights(path, node, mesh, count, where) -> np.ndarray:
+def _default_weights(path, node, mesh, count, ni, mi) -> np.ndarray:
     """A morph node's default weights: ``node.weights``, else ``mesh.weights``, else 0 (glTF)."""
-    for value, w in ((node.weights, f"{where}.weights"), (mesh.weights, "mesh.weights")):
+    for value, w in ((node.weights, f"nodes[{ni}].weights"), (mesh.weights, f"meshes[{mi}].weights")):
         if value is None:
             continue
         weights = np.asarray(need_list(path, value, w), dtype=object)
@@ -585,7 +585,7 @@ def _morph_targets(path, doc, morph_nodes, morph_parts, joint_of_node):
             [str(k) for k in range(count)]
         label = node.name if isinstance(node.name, str) and node.name else f"node_{ni}"
         names += [f"{label}/{n}" if several else n for n in own]
-        defaults.append(_default_weights(path, node, mesh, count, f"nodes[{ni}]"))
+        defaults.append(_default_weights(path, node, mesh, count, ni, mi))
         joints += [joint_of_node[ni]] * count
     if len(set(names)) != len(names):  # repeated targetNames: number them
         names = [f"{n}#{k}" if names.count(n) > 1 else n for k, n in enumerate(names)]
