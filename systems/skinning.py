@@ -89,54 +89,38 @@ def skin_meshes(table, dt: float = 0.0) -> None:
               rt.skin_scratch(), verts, normals, stream, 3 * rt.num_vertices, 0)
     else:
         every = np.arange(n, dtype=np.int64) if rows is ALL_ROWS else rows
-        chosen = level[every]
-        for k in range(len(rt.levels) + 1):
-            at = every[chosen == k]
-            if not len(at):
-                continue
-            if k == 0:
-                data, out_v, out_n, offset = rt, verts, normals, 0
-            else:
-                data, out_v, out_n, offset = rt.levels[k - 1], level_verts, level_normals, 3 * rt.level_offsets[k - 1]
+        for at, data, out_v, out_n, offset in _by_level(rt, every, level, verts, normals, level_verts, level_normals):
             _skin(model, at, single_count(len(at)), get_num_threads(), rt.palette_joints, rt.palette_inverse_bind,
                   data.bind_positions, data.bind_normals, data.skin_count, data.skin_visit, data.skin_joints,
                   data.skin_weights, rt.skin_scratch(), out_v, out_n, stream, 3 * out_v.shape[1], offset)
     if rt.morph_count:
-        _morph_levels(table, model, np.arange(n, dtype=np.int64) if rows is ALL_ROWS else rows, level, verts,
-                      normals, level_verts, level_normals)
+        from .morph import morph_vertices
+
+        (weights,) = live(table, "skin_meshes.morph", "morph_weights")
+        every = np.arange(n, dtype=np.int64) if rows is ALL_ROWS else rows
+        for at, data, out_v, out_n, offset in _by_level(rt, every, level, verts, normals, level_verts, level_normals):
+            morph_vertices(rt, data, model, at, weights, out_v, out_n, 3 * out_v.shape[1], offset)
 
 
-def _morph_levels(table, model, rows, level, verts, normals, level_verts, level_normals) -> None:
-    """The morph pass (:func:`systems.morph.morph_vertices`) over ``rows``, each at its mesh level."""
-    from .morph import morph_vertices
-
-    rt = table.runtime
-    (weights,) = live(table, "skin_meshes.morph", "morph_weights")
+def _by_level(rt, rows, level, verts, normals, level_verts, level_normals):
+    """``(rows at level k, its skinning arrays, its output vertices and normals, the offset of its
+    floats in a row)`` for each mesh level k that some of ``rows`` are at (0: the full mesh)."""
     chosen = level[rows]
     for k in range(len(rt.levels) + 1):
         at = rows[chosen == k]
         if not len(at):
             continue
         if k == 0:
-            morph_vertices(rt, rt, model, at, weights, verts, normals, 3 * verts.shape[1], 0)
+            yield at, rt, verts, normals, 0
         else:
-            morph_vertices(rt, rt.levels[k - 1], model, at, weights, level_verts, level_normals,
-                           3 * level_verts.shape[1], 3 * rt.level_offsets[k - 1])
+            yield at, rt.levels[k - 1], level_verts, level_normals, 3 * rt.level_offsets[k - 1]
 
 
 def _skin_dq_levels(rt, model, rows, level, verts, normals, level_verts, level_normals) -> None:
     """Dual-quaternion skinning (:mod:`systems.dq_skinning`) of ``rows``, each at its mesh level."""
     from .dq_skinning import skin_dq
 
-    chosen = level[rows]
-    for k in range(len(rt.levels) + 1):
-        at = rows[chosen == k]
-        if not len(at):
-            continue
-        if k == 0:
-            data, out_v, out_n, offset = rt, verts, normals, 0
-        else:
-            data, out_v, out_n, offset = rt.levels[k - 1], level_verts, level_normals, 3 * rt.level_offsets[k - 1]
+    for at, data, out_v, out_n, offset in _by_level(rt, rows, level, verts, normals, level_verts, level_normals):
         skin_dq(model, at, rt.palette_joints, rt.palette_inverse_bind, data.bind_positions, data.bind_normals,
                 data.skin_count, data.skin_joints, data.skin_weights, rt.dq_scratch(), out_v, out_n,
                 3 * out_v.shape[1], offset)
